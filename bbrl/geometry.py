@@ -1,0 +1,361 @@
+"""Block shapes, poses, polygons, faces and the predicates between them (paper §3.2).
+
+Units are block units: the side of the unit square is 1. The construction space is
+``x ∈ [-5, 5]``, ``z ∈ [0, 10]`` with the floor at ``z = 0``.
+
+Every block is a convex quadrilateral (both shapes have four vertices), so a set of
+``n`` placed blocks is one ``(n, 4, 2)`` array of counter-clockwise vertices and every
+predicate here works on such arrays at once. Face ``i`` of a polygon is the edge from
+vertex ``i`` to vertex ``i + 1``; its outward normal points to the right of that edge.
+
+Local shape frames put the area centroid at the origin, so a pose's ``(x, z)`` is the
+block's centroid and ``theta`` (degrees, counter-clockwise) its rotation:
+
+* ``square``: faces 0 bottom, 1 right, 2 top, 3 left (all length 1);
+* ``trapezoid`` (a regular hexagon of side 1 cut in half): face 0 the long base (length
+  2, bottom at ``theta = 0``), 1 the right leg, 2 the short base (length 1, top), 3 the
+  left leg; legs at 60° to the long base, height √3/2.
+
+This module is pure numpy: no torch, no printing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+X_MIN, X_MAX = -5.0, 5.0
+Z_MIN, Z_MAX = 0.0, 10.0
+TRAPEZOID_HEIGHT = math.sqrt(3.0) / 2.0
+
+#: Default geometric tolerance (block units) for exact, simulated placements.
+EXACT_TOL = 1e-6
+
+
+def rotation(theta_deg: float | Array) -> Array:
+    """Rotation matrices ``R(theta)`` for one angle ``(2, 2)`` or many ``(..., 2, 2)``."""
+    t = np.deg2rad(np.asarray(theta_deg, dtype=np.float64))
+    c, s = np.cos(t), np.sin(t)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def transform(local: Array, x: float | Array, z: float | Array, theta_deg: float | Array) -> Array:
+    """Place local vertices ``(v, 2)`` at pose(s); broadcasts over leading pose dimensions."""
+    rot = rotation(theta_deg)
+    offset = np.stack(np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(z, np.float64)), -1)
+    return np.einsum("...ij,vj->...vi", rot, local) + offset[..., None, :]
+
+
+def polygon_area(poly: Array) -> float:
+    """Signed area (positive for counter-clockwise vertices)."""
+    x, z = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(z, -1)) - np.dot(np.roll(x, -1), z))
+
+
+def polygon_areas(polys: Array) -> Array:
+    """Signed areas of ``(n, v, 2)`` polygons."""
+    x, z = polys[..., 0], polys[..., 1]
+    return 0.5 * (np.sum(x * np.roll(z, -1, -1), -1) - np.sum(np.roll(x, -1, -1) * z, -1))
+
+
+def polygon_centroid(poly: Array) -> Array:
+    """Area centroid of a simple polygon (either orientation)."""
+    return polygon_centroids(poly[None])[0]
+
+
+def polygon_centroids(polys: Array) -> Array:
+    """Area centroids of ``(n, v, 2)`` polygons."""
+    x, z = polys[..., 0], polys[..., 1]
+    xn, zn = np.roll(x, -1, -1), np.roll(z, -1, -1)
+    cross = x * zn - xn * z
+    area = 0.5 * cross.sum(-1)
+    cx = ((x + xn) * cross).sum(-1) / (6.0 * area)
+    cz = ((z + zn) * cross).sum(-1) / (6.0 * area)
+    return np.stack([cx, cz], -1)
+
+
+def _centred(vertices: list[tuple[float, float]]) -> Array:
+    poly = np.asarray(vertices, dtype=np.float64)
+    return poly - polygon_centroid(poly)
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A block shape: counter-clockwise vertices in its local frame, centroid at the origin."""
+
+    name: str
+    vertices: Array
+    #: Rotations (degrees) that map the shape onto itself, used to canonicalise poses.
+    symmetry_deg: float
+
+    @property
+    def area(self) -> float:
+        return polygon_area(self.vertices)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.vertices)
+
+
+_H = TRAPEZOID_HEIGHT
+SHAPES: dict[str, Shape] = {
+    "square": Shape("square", _centred([(-0.5, 0.0), (0.5, 0.0), (0.5, 1.0), (-0.5, 1.0)]), 90.0),
+    "trapezoid": Shape("trapezoid", _centred([(-1.0, 0.0), (1.0, 0.0), (0.5, _H), (-0.5, _H)]), 360.0),
+}
+SHAPE_NAMES: tuple[str, ...] = tuple(SHAPES)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Planar pose of a block: centroid ``(x, z)`` in block units, rotation ``theta`` in degrees."""
+
+    x: float
+    z: float
+    theta: float = 0.0
+
+
+@dataclass(frozen=True)
+class Block:
+    """A placed block: a shape name and a pose."""
+
+    shape: str
+    pose: Pose
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ValueError(f"unknown shape {self.shape!r}; known shapes: {', '.join(SHAPE_NAMES)}")
+
+    @property
+    def polygon(self) -> Array:
+        """Counter-clockwise ``(4, 2)`` vertices in the world frame."""
+        return transform(SHAPES[self.shape].vertices, self.pose.x, self.pose.z, self.pose.theta)
+
+    def as_dict(self) -> dict[str, float | str]:
+        return {"shape": self.shape, "x": self.pose.x, "z": self.pose.z, "theta": self.pose.theta}
+
+
+@dataclass(frozen=True)
+class Faces:
+    """Edges of ``(n, v, 2)`` polygons: start/end points, unit tangents and outward normals."""
+
+    start: Array  # (n, v, 2)
+    end: Array  # (n, v, 2)
+    tangent: Array  # (n, v, 2)
+    normal: Array  # (n, v, 2)
+    length: Array  # (n, v)
+
+    @property
+    def midpoint(self) -> Array:
+        return 0.5 * (self.start + self.end)
+
+
+def faces(polys: Array) -> Faces:
+    """Faces of counter-clockwise polygons ``(n, v, 2)``."""
+    start = polys
+    end = np.roll(polys, -1, axis=-2)
+    edge = end - start
+    length = np.linalg.norm(edge, axis=-1)
+    tangent = edge / length[..., None]
+    normal = np.stack([tangent[..., 1], -tangent[..., 0]], -1)
+    return Faces(start, end, tangent, normal, length)
+
+
+def separation(a: Array, b: Array) -> Array:
+    """Signed separation of convex polygons along their face normals (separating-axis test).
+
+    ``a`` is ``(k, v, 2)`` and ``b`` is ``(n, w, 2)``; returns ``(k, n)``. A positive value is a
+    gap (the polygons are apart by at least that much), zero is touching, a negative value
+    is the penetration depth (the smallest translation that separates them).
+    """
+    fa, fb = faces(a), faces(b)
+    # Axes of a: gap = min over b's vertices of n·v minus n·(a's edge point).
+    proj_b = np.einsum("kfd,nwd->knfw", fa.normal, b).min(-1)  # (k, n, fa)
+    off_a = np.einsum("kfd,kfd->kf", fa.normal, fa.start)  # (k, fa)
+    gap_a = (proj_b - off_a[:, None, :]).max(-1)
+    proj_a = np.einsum("nfd,kvd->knfv", fb.normal, a).min(-1)  # (k, n, fb)
+    off_b = np.einsum("nfd,nfd->nf", fb.normal, fb.start)  # (n, fb)
+    gap_b = (proj_a - off_b[None, :, :]).max(-1)
+    return np.maximum(gap_a, gap_b)
+
+
+def overlaps(a: Array, b: Array, tol: float = EXACT_TOL) -> Array:
+    """Whether the interiors of convex polygons overlap by more than ``tol``; ``(k, n)`` bool."""
+    return separation(a, b) < -tol
+
+
+def touches_or_overlaps(a: Array, b: Array, tol: float = EXACT_TOL) -> Array:
+    """Whether convex polygons come within ``tol`` of each other (contact included)."""
+    return separation(a, b) <= tol
+
+
+def inside_space(polys: Array, tol: float = EXACT_TOL) -> Array:
+    """Whether every vertex of each ``(k, v, 2)`` polygon lies in the construction space."""
+    x, z = polys[..., 0], polys[..., 1]
+    return (
+        (x >= X_MIN - tol).all(-1)
+        & (x <= X_MAX + tol).all(-1)
+        & (z >= Z_MIN - tol).all(-1)
+        & (z <= Z_MAX + tol).all(-1)
+    )
+
+
+def contains_points(polys: Array, points: Array, tol: float = EXACT_TOL) -> Array:
+    """Whether each point ``(m, 2)`` lies inside or on the boundary of each polygon; ``(k, m)``."""
+    f = faces(polys)
+    # Signed distance of each point to each edge line (negative inside).
+    d = np.einsum("kfd,md->kmf", f.normal, points) - np.einsum("kfd,kfd->kf", f.normal, f.start)[:, None, :]
+    return (d <= tol).all(-1)
+
+
+def box_polygon(cx: float, cz: float, size: float) -> Array:
+    """Axis-aligned square of side ``size`` centred at ``(cx, cz)``, counter-clockwise."""
+    h = 0.5 * size
+    return np.array([[cx - h, cz - h], [cx + h, cz - h], [cx + h, cz + h], [cx - h, cz + h]], dtype=np.float64)
+
+
+def canonical_key(shape: str, polygon: Array, decimals: int = 6) -> tuple:
+    """A hashable key equal for identical placed polygons of the same shape (any vertex order)."""
+    rounded = np.round(polygon, decimals) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return (shape, tuple(sorted(map(tuple, rounded.tolist()))))
+
+
+def is_convex_ccw(poly: Array, tol: float = 1e-12) -> bool:
+    """Whether a polygon is strictly convex with counter-clockwise vertices."""
+    edge = np.roll(poly, -1, 0) - poly
+    nxt = np.roll(edge, -1, 0)
+    cross = edge[:, 0] * nxt[:, 1] - edge[:, 1] * nxt[:, 0]
+    return bool((cross > tol).all())
+
+
+@dataclass(frozen=True)
+class Interfaces:
+    """Contact interfaces: segments where two faces lie flush (or a face lies on the floor).
+
+    ``a[k]`` and ``b[k]`` are the two blocks of interface ``k`` (``a = -1`` is the floor);
+    ``normal[k]`` is the unit contact normal pointing from ``a`` into ``b`` (the direction
+    of a compressive force on ``b``); ``p0[k]``, ``p1[k]`` are the segment's endpoints.
+    """
+
+    a: NDArray[np.int64]
+    b: NDArray[np.int64]
+    p0: Array
+    p1: Array
+    normal: Array
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    @staticmethod
+    def empty() -> Interfaces:
+        z2 = np.zeros((0, 2))
+        return Interfaces(np.zeros(0, np.int64), np.zeros(0, np.int64), z2, z2, z2)
+
+    @staticmethod
+    def concat(parts: list[Interfaces]) -> Interfaces:
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Interfaces.empty()
+        return Interfaces(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("a", "b", "p0", "p1", "normal")))
+
+
+def _flush_segments(
+    fa: Faces, fb: Faces, tol: float, cos_tol: float, min_length: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64], Array, Array, Array]:
+    """Flush, anti-parallel face pairs between polygon sets ``fa`` (k) and ``fb`` (n).
+
+    Returns indices ``(i, j)`` into the two sets and the contact segments with normals
+    pointing from ``a[i]`` into ``b[j]``.
+    """
+    anti = (fa.normal[:, None, :, None, :] * fb.normal[None, :, None, :, :]).sum(-1) <= -cos_tol
+    if not anti.any():
+        e = np.zeros(0, np.int64)
+        z2 = np.zeros((0, 2))
+        return e, e, z2, z2, z2
+    i, j, f, g = np.nonzero(anti)
+    s, t, n, length = fa.start[i, f], fa.tangent[i, f], fa.normal[i, f], fa.length[i, f]
+    q0, q1 = fb.start[j, g], fb.end[j, g]
+    d0 = np.einsum("md,md->m", q0 - s, n)
+    d1 = np.einsum("md,md->m", q1 - s, n)
+    u0 = np.einsum("md,md->m", q0 - s, t)
+    u1 = np.einsum("md,md->m", q1 - s, t)
+    lo = np.maximum(np.minimum(u0, u1), 0.0)
+    hi = np.minimum(np.maximum(u0, u1), length)
+    keep = (np.abs(d0) <= tol) & (np.abs(d1) <= tol) & (hi - lo > min_length)
+    i, j, s, t, lo, hi = i[keep], j[keep], s[keep], t[keep], lo[keep], hi[keep]
+    # Contact normal: the mean of the two outward normals (exactly n for flush faces).
+    nrm = fa.normal[i, f[keep]] - fb.normal[j, g[keep]]
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    # Put the segment on the mid-line between the two faces.
+    mean_gap = 0.5 * (d0[keep] + d1[keep])
+    mid = 0.5 * mean_gap[:, None] * n[keep]
+    p0 = s + lo[:, None] * t + mid
+    p1 = s + hi[:, None] * t + mid
+    return i, j, p0, p1, nrm
+
+
+def floor_interfaces(polys: Array, index: Array, tol: float = EXACT_TOL, angle_tol_deg: float = 0.1) -> Interfaces:
+    """Faces of ``polys`` lying on the floor ``z = 0``; ``index`` gives each polygon's block id."""
+    f = faces(polys)
+    down = (f.normal[..., 1] <= -math.cos(math.radians(angle_tol_deg))) & (
+        np.maximum(np.abs(f.start[..., 1]), np.abs(f.end[..., 1])) <= tol
+    )
+    k, e = np.nonzero(down)
+    p0 = f.start[k, e].copy()
+    p1 = f.end[k, e].copy()
+    p0[:, 1] = 0.0
+    p1[:, 1] = 0.0
+    normal = np.tile([0.0, 1.0], (len(k), 1))
+    return Interfaces(np.full(len(k), -1, np.int64), np.asarray(index)[k], p0, p1, normal)
+
+
+def block_interfaces(
+    polys_a: Array,
+    index_a: Array,
+    polys_b: Array,
+    index_b: Array,
+    tol: float = EXACT_TOL,
+    angle_tol_deg: float = 0.1,
+    min_length: float = 1e-6,
+    upper_only: bool = False,
+) -> Interfaces:
+    """Flush face contacts between blocks of set ``a`` and blocks of set ``b``.
+
+    With ``upper_only`` a pair of identical index sets is reported once (``index_a < index_b``).
+    """
+    if len(polys_a) == 0 or len(polys_b) == 0:
+        return Interfaces.empty()
+    i, j, p0, p1, nrm = _flush_segments(
+        faces(polys_a), faces(polys_b), tol, math.cos(math.radians(angle_tol_deg)), min_length
+    )
+    ia, ib = np.asarray(index_a)[i], np.asarray(index_b)[j]
+    keep = ia < ib if upper_only else ia != ib
+    return Interfaces(ia[keep], ib[keep], p0[keep], p1[keep], nrm[keep])
+
+
+def group_by_vertex_count(polys: Array | list[Array]) -> list[tuple[Array, NDArray[np.int64]]]:
+    """Split polygons into ``(stacked polygons, original indices)`` groups of equal vertex count."""
+    if isinstance(polys, np.ndarray):
+        return [(polys, np.arange(len(polys)))] if len(polys) else []
+    groups: dict[int, list[int]] = {}
+    for i, p in enumerate(polys):
+        groups.setdefault(len(p), []).append(i)
+    return [(np.stack([polys[i] for i in idx]), np.asarray(idx, np.int64)) for idx in groups.values()]
+
+
+def interfaces(polys: Array | list[Array], tol: float = EXACT_TOL, angle_tol_deg: float = 0.1) -> Interfaces:
+    """All contact interfaces of an assembly: block–floor and block–block (each pair once).
+
+    ``polys`` is one ``(n, v, 2)`` array or a list of convex polygons with any vertex counts.
+    """
+    groups = group_by_vertex_count(polys)
+    parts = [floor_interfaces(p, idx, tol, angle_tol_deg) for p, idx in groups]
+    for gi, (pa, ia) in enumerate(groups):
+        for pb, ib in groups[gi:]:
+            same = pb is pa
+            parts.append(block_interfaces(pa, ia, pb, ib, tol, angle_tol_deg, upper_only=same))
+    return Interfaces.concat(parts)

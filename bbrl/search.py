@@ -1,0 +1,178 @@
+"""Beam search over feasible placements: the no-learning reference planner.
+
+Breadth-first in the number of blocks, so the first depth at which some state reaches all
+targets is the fewest blocks found. At each depth every state of the beam is expanded by
+all its feasible placements; children are ranked by (targets reached, then the summed
+distance from each unreached target to the structure) and the best ``width`` distinct
+states are kept. Among the children that solve the task at the first such depth, the one
+with the largest stability margin wins (robust solutions for a real robot). The search is
+deterministic: ties keep enumeration order.
+
+Pure numpy/scipy, no torch: the benchmark's known solutions come from here
+(``python -m bbrl.search``), and :mod:`bbrl.planners` wraps it as an environment policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bbrl import geometry as geo
+from bbrl.assembly import Assembly, Physics
+from bbrl.geometry import Array, Block, Pose
+from bbrl.tasks import BENCHMARK_DIR, Task, benchmark
+
+KNOWN_SOLUTIONS = BENCHMARK_DIR / "known_solutions.json"
+
+
+def point_polygon_distance(points: Array, polys: Array) -> Array:
+    """Euclidean distance from each point ``(m, 2)`` to each convex polygon ``(k, v, 2)``: ``(k, m)``."""
+    f = geo.faces(polys)
+    rel = points[None, :, None, :] - f.start[:, None, :, :]  # (k, m, v, 2)
+    u = np.clip(np.einsum("kmvd,kvd->kmv", rel, f.tangent), 0.0, f.length[:, None, :])
+    closest = f.start[:, None, :, :] + u[..., None] * f.tangent[:, None, :, :]
+    d = np.linalg.norm(points[None, :, None, :] - closest, axis=-1).min(-1)
+    inside = geo.contains_points(polys, points)
+    return np.where(inside, 0.0, d)
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """Outcome of a beam search on one task."""
+
+    task: str
+    solved: bool
+    blocks: tuple[Block, ...]
+    margin: float
+    expanded: int
+    seconds: float
+    width: int
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "task": self.task,
+            "solved": self.solved,
+            "n_blocks": len(self.blocks),
+            "margin": round(self.margin, 6),
+            "expanded": self.expanded,
+            "seconds": round(self.seconds, 3),
+            "width": self.width,
+            "placements": [b.as_dict() for b in self.blocks],
+        }
+
+
+def _state_key(blocks: tuple[Block, ...]) -> frozenset:
+    return frozenset(geo.canonical_key(b.shape, b.polygon, 5) for b in blocks)
+
+
+def beam_search(
+    task: Task,
+    physics: Physics = Physics(),
+    width: int = 64,
+    max_blocks: int | None = None,
+    per_parent: int | None = None,
+) -> SearchResult:
+    """Fewest-blocks beam search from the empty assembly.
+
+    ``per_parent`` caps how many children of one state enter the next beam (default
+    ``max(2, width // 8)``), which keeps the beam diverse instead of filling it with
+    near-copies of one promising but dead-end state.
+    """
+    cap = max(2, width // 8) if per_parent is None else per_parent
+    t0 = time.perf_counter()
+    targets = task.target_array
+    limit = task.max_blocks if max_blocks is None else max_blocks
+    beam: list[tuple[Assembly, Array]] = [(Assembly(task), targets[:, 1].copy())]  # distance to floor
+    expanded = 0
+    for _depth in range(limit):
+        children: list[tuple[float, int, Assembly, Array]] = []
+        seen: set[frozenset] = set()
+        solving: list[Assembly] = []
+        order = 0
+        for state, dist in beam:
+            fs = state.feasible(physics)
+            expanded += 1
+            c = fs.candidates
+            if len(c) == 0:
+                continue
+            d_new = point_polygon_distance(targets, c.polygon)  # (K, T)
+            d_child = np.minimum(dist[None, :], d_new)
+            reached = d_child <= geo.EXACT_TOL
+            n_reached = reached.sum(1)
+            h = np.where(reached, 0.0, d_child).sum(1)
+            # Tie-break towards blocks near an unreached target (a far block adds nothing).
+            unreached = dist > geo.EXACT_TOL
+            near = d_new[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
+            score = -1000.0 * n_reached + h + 0.01 * near
+            taken = 0
+            for i in np.argsort(score, kind="stable"):
+                if taken >= cap and n_reached[i] < len(targets):
+                    break
+                child = state.add(c.placement(int(i)).block)
+                key = _state_key(child.blocks)
+                if key in seen:
+                    continue
+                seen.add(key)
+                if n_reached[i] == len(targets):
+                    solving.append(child)
+                children.append((float(score[i]), order, child, d_child[i]))
+                order += 1
+                taken += 1
+        if solving:
+            best, best_margin = solving[0], -1.0
+            for s in solving:
+                m = s.stability(physics).margin
+                if m > best_margin + 1e-9:
+                    best, best_margin = s, m
+            return SearchResult(task.name, True, best.blocks, best_margin, expanded, time.perf_counter() - t0, width)
+        if not children:
+            break
+        children.sort(key=lambda c: (c[0], c[1]))
+        beam = [(c[2], c[3]) for c in children[:width]]
+    return SearchResult(task.name, False, (), 0.0, expanded, time.perf_counter() - t0, width)
+
+
+def load_known_solutions(path: Path = KNOWN_SOLUTIONS) -> dict[str, list[Block]]:
+    """The benchmark's stored solutions: task name → placed blocks in order."""
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    return {
+        name: [Block(p["shape"], Pose(p["x"], p["z"], p["theta"])) for p in entry["placements"]]
+        for name, entry in data["solutions"].items()
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bbrl.search [--width W] [--tasks t01 t02 …] [--write]``: solve benchmark tasks."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--width", type=int, default=64)
+    ap.add_argument("--tasks", nargs="*", default=None, help="task names or number prefixes (default: all 15)")
+    ap.add_argument("--write", action="store_true", help=f"store the solutions in {KNOWN_SOLUTIONS}")
+    args = ap.parse_args(argv)
+    tasks = benchmark()
+    if args.tasks:
+        tasks = [t for t in tasks if t.name in args.tasks or t.name.split("_")[0] in args.tasks]
+    results = {}
+    print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'expanded':>8s} {'s':>7s}")
+    for task in tasks:
+        # Two runs, with and without the per-parent cap; keep the fewer blocks (then the larger margin).
+        runs = [beam_search(task, width=args.width), beam_search(task, width=args.width, per_parent=args.width)]
+        runs = [r for r in runs if r.solved] or runs[:1]
+        r = min(runs, key=lambda r: (len(r.blocks), -r.margin))
+        results[task.name] = r.as_dict()
+        print(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {r.expanded:8d} {r.seconds:7.2f}")
+    if args.write:
+        old = json.loads(KNOWN_SOLUTIONS.read_text()) if KNOWN_SOLUTIONS.exists() else {"solutions": {}}
+        old["solutions"].update(results)
+        old["solutions"] = dict(sorted(old["solutions"].items()))
+        old["generated_by"] = f"python -m bbrl.search --width {args.width} --write"
+        KNOWN_SOLUTIONS.write_text(json.dumps(old, indent=1) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,106 @@
+"""The 15 benchmark tasks: every known solution replays, and the paper's claims about the tasks hold."""
+
+import numpy as np
+import pytest
+
+from bbrl import geometry as geo
+from bbrl.assembly import Assembly
+from bbrl.search import load_known_solutions
+from bbrl.stability import feasibility, interface_columns
+from bbrl.tasks import benchmark
+
+TASKS = {t.name: t for t in benchmark()}
+SOLUTIONS = load_known_solutions()
+
+
+def test_every_task_has_a_known_solution():
+    assert sorted(SOLUTIONS) == sorted(TASKS)
+
+
+@pytest.mark.parametrize("name", sorted(TASKS))
+def test_known_solution_replays_as_feasible_stable_placements_that_reach_all_targets(name):
+    task, blocks = TASKS[name], SOLUTIONS[name]
+    assert 0 < len(blocks) <= task.max_blocks
+    a = Assembly(task)
+    for step, block in enumerate(blocks):
+        assert not a.solved(), f"{name}: solved before step {step}, the episode would have ended"
+        fs = a.feasible()
+        keys = {
+            geo.canonical_key(geo.SHAPE_NAMES[s], p, 4)
+            for s, p in zip(fs.candidates.shape, fs.candidates.polygon, strict=True)
+        }
+        assert geo.canonical_key(block.shape, block.polygon, 4) in keys, (
+            f"{name}: step {step} is not a feasible placement"
+        )
+        a = a.add(block)
+        assert a.is_valid() and a.stability(margin=False).stable
+    assert a.solved()
+
+
+def leaf_blocks(polys):
+    """Blocks on which no other block rests."""
+    ifs = geo.interfaces(polys)
+    carrying = set()
+    for a, b, n in zip(ifs.a, ifs.b, ifs.normal, strict=True):
+        if a >= 0 and abs(n[1]) > 0.3:
+            carrying.add(int(a) if n[1] > 0 else int(b))
+    return [i for i in range(len(polys)) if i not in carrying]
+
+
+def test_t06_reaches_its_overhanging_target_with_a_counterweight():
+    task, blocks = TASKS["t06_counterweight"], SOLUTIONS["t06_counterweight"]
+    polys = Assembly(task, tuple(blocks)).polygons
+    reaching = [i for i in range(len(polys)) if geo.contains_points(polys[i : i + 1], task.target_array).any()]
+    counterweights = []
+    for i in leaf_blocks(polys):
+        if i in reaching:
+            continue
+        rest = Assembly(task, tuple(b for j, b in enumerate(blocks) if j != i))
+        if not rest.stability(margin=False).stable:
+            counterweights.append(i)
+    # a leaf block that carries nothing and touches no target, yet without it the structure falls
+    assert counterweights
+    assert min(counterweights) < min(reaching)  # placed before the cantilever that needs it
+
+
+def test_t07_is_long_horizon():
+    assert len(SOLUTIONS["t07_twin_towers"]) >= 8
+
+
+def test_t13_has_a_block_carried_in_compression_by_two_others():
+    task, blocks = TASKS["t13_keystone"], SOLUTIONS["t13_keystone"]
+    polys = Assembly(task, tuple(blocks)).polygons
+    ifs = geo.interfaces(polys)
+    cents = np.array([geo.polygon_centroid(p) for p in polys])
+    found = False
+    for k in range(len(polys)):
+        mine = (ifs.a == k) | (ifs.b == k)
+        others = {int(o) for o in np.where(ifs.a[mine] == k, ifs.b[mine], ifs.a[mine])}
+        if -1 in others or len(others) != 2:
+            continue
+        row_of = np.full(len(polys), -1)
+        row_of[k] = 0
+        w = np.array([0.0, geo.polygon_area(polys[k]), 0.0])
+
+        def own(sel, k=k, row_of=row_of):
+            return interface_columns(
+                geo.Interfaces(*(getattr(ifs, f)[sel] for f in ("a", "b", "p0", "p1", "normal"))), cents, row_of, 3, 0.8
+            )
+
+        o1, o2 = sorted(others)
+        one = mine & ((ifs.a == o1) | (ifs.b == o1))
+        two = mine & ((ifs.a == o2) | (ifs.b == o2))
+        if (
+            feasibility(own(one), w)[0] != "stable"
+            and feasibility(own(two), w)[0] != "stable"
+            and feasibility(own(mine), w)[0] == "stable"
+        ):
+            found = True
+    assert found
+
+
+def test_benchmark_figure_renders(tmp_path):
+    from bbrl.plots import benchmark_figure
+
+    out = benchmark_figure(list(TASKS.values()), SOLUTIONS, tmp_path / "tasks.png")
+    assert out.stat().st_size > 10_000

@@ -1,0 +1,129 @@
+"""The finite action set: enumeration, deduplication, validity and feasibility."""
+
+import numpy as np
+import pytest
+import shapely
+
+from bbrl import geometry as geo
+from bbrl import placements, stability
+from bbrl.assembly import Assembly
+from bbrl.geometry import Block, Pose
+from bbrl.placements import ActionSet, enumerate_candidates, feasible_placements
+from bbrl.tasks import Obstacle, Task
+
+SQUARE_ONLY = ("square",)
+
+
+def sq(x, z):
+    return Block("square", Pose(x, z)).polygon
+
+
+def test_square_floor_placements_lie_on_the_documented_grid():
+    c = enumerate_candidates(np.zeros((0, 4, 2)), SQUARE_ONLY)
+    xs = sorted(c.pose[:, 0].round(9).tolist())
+    assert xs == [x / 2 for x in range(-9, 10)]  # -4.5, -4.0, ..., 4.5
+    assert np.allclose(c.pose[:, 1], 0.5)
+
+
+def test_every_face_of_the_trapezoid_can_rest_on_the_floor():
+    c = enumerate_candidates(np.zeros((0, 4, 2)), ("trapezoid",))
+    at_zero = c.subset(np.nonzero(np.isclose(c.pose[:, 0] - 0.0, 0.0) | (c.support == -1))[0])
+    assert set(at_zero.face.tolist()) == {0, 1, 2, 3}
+    for poly in c.polygon:
+        assert poly[:, 1].min() == pytest.approx(0.0, abs=1e-12)
+
+
+def test_squares_on_a_square_use_the_five_offsets_and_only_overlapping_ones_are_feasible():
+    base = np.stack([sq(0, 0.5)])
+    c = enumerate_candidates(base, SQUARE_ONLY)
+    # (+-1, 1.5) is also an offset of the side faces, where it is enumerated first
+    on_top = c.pose[np.isclose(c.pose[:, 1], 1.5)]
+    assert sorted(on_top[:, 0].round(9).tolist()) == [-1.0, -0.5, 0.0, 0.5, 1.0]
+    fs = feasible_placements(base, SQUARE_ONLY, np.zeros((0, 4, 2)))
+    top = fs.candidates.pose[np.isclose(fs.candidates.pose[:, 1], 1.5)]
+    # |offset| = 1 leaves only a corner contact; |offset| = 0.5 is the marginal limit (stable)
+    assert sorted(top[:, 0].round(9).tolist()) == [-0.5, 0.0, 0.5]
+
+
+def test_enumeration_is_deterministic_and_floor_first():
+    base = np.stack([sq(0, 0.5), sq(0.5, 1.5)])
+    a = enumerate_candidates(base, geo.SHAPE_NAMES)
+    b = enumerate_candidates(base.copy(), geo.SHAPE_NAMES)
+    assert np.array_equal(a.pose, b.pose) and np.array_equal(a.support, b.support)
+    n_floor = int((a.support == -1).sum())
+    assert (a.support[:n_floor] == -1).all() and (a.support[n_floor:] >= 0).all()
+    assert (np.diff(a.support[n_floor:]) >= 0).all()
+
+
+def test_identical_polygons_are_enumerated_once():
+    base = np.stack([sq(-0.5, 0.5), sq(0.5, 0.5)])  # a square on top can come from either support
+    c = enumerate_candidates(base, geo.SHAPE_NAMES)
+    keys = [geo.canonical_key(geo.SHAPE_NAMES[s], p, 5) for s, p in zip(c.shape, c.polygon, strict=True)]
+    assert len(keys) == len(set(keys))
+    on_top = [p for p in c.polygon if np.allclose(geo.polygon_centroid(p), [0.0, 1.5])]
+    assert len(on_top) == 1
+
+
+def test_a_block_touching_an_obstacle_is_invalid():
+    obstacle = np.stack([geo.box_polygon(1.0, 0.5, 1.0)])
+    c = enumerate_candidates(np.zeros((0, 4, 2)), SQUARE_ONLY)
+    ok = placements.valid_mask(c, np.zeros((0, 4, 2)), obstacle)
+    valid_x = set(c.pose[ok, 0].round(9).tolist())
+    assert 0.0 not in valid_x and 2.0 not in valid_x  # they touch the obstacle's sides
+    assert 1.0 not in valid_x  # overlaps it
+    assert -0.5 in valid_x and 2.5 in valid_x
+
+
+def test_blocks_outside_the_space_or_overlapping_are_invalid():
+    polys = np.stack([sq(0, 0.5)])
+    assert not placements.is_valid(sq(0.5, 0.5), polys, np.zeros((0, 4, 2)))  # overlaps
+    assert placements.is_valid(sq(1.0, 0.5), polys, np.zeros((0, 4, 2)))  # touches: contact
+    assert not placements.is_valid(sq(4.9, 0.5), polys, np.zeros((0, 4, 2)))  # outside
+    assert not placements.is_valid(sq(0, 10.0), polys, np.zeros((0, 4, 2)))  # above the space
+
+
+def brute_force_feasible(polys, shapes, obstacles):
+    """Independent truth: shapely for validity, the full stability check for every candidate."""
+    cands = enumerate_candidates(polys, shapes)
+    out = []
+    space = shapely.box(geo.X_MIN, geo.Z_MIN, geo.X_MAX, geo.Z_MAX)
+    placed = [shapely.Polygon(p) for p in polys]
+    obs = [shapely.Polygon(o) for o in obstacles]
+    for i, poly in enumerate(cands.polygon):
+        sp = shapely.Polygon(poly)
+        if not space.buffer(1e-9).contains(sp):
+            continue
+        if any(sp.intersection(q).area > 1e-9 for q in placed):
+            continue
+        if any(sp.distance(o) <= 1e-6 for o in obs):
+            continue
+        if stability.check([*polys, poly], margin=False).stable:
+            out.append(i)
+    return cands.subset(np.array(out, dtype=int))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_feasible_set_equals_brute_force_on_random_assemblies(seed):
+    rng = np.random.default_rng(seed)
+    task = Task("random", ((0.0, 9.0),), (Obstacle(2.5, 0.5, 1.0),))
+    a = Assembly(task)
+    for _ in range(6):
+        fs = a.feasible()
+        truth = brute_force_feasible(a.polygons, task.shapes, task.obstacle_polygons)
+        assert np.allclose(fs.candidates.pose, truth.pose)
+        if len(fs) == 0:
+            break
+        a = a.add(fs.candidates.placement(int(rng.integers(len(fs)))).block)
+
+
+def test_solver_failures_are_counted_and_infeasible(monkeypatch):
+    from bbrl.stability import context
+
+    monkeypatch.setattr(context, "feasibility", lambda A, w: ("solver_failure", float("inf")))
+    fs = feasible_placements(np.stack([sq(0, 0.5)]), SQUARE_ONLY, np.zeros((0, 4, 2)))
+    assert len(fs) == 0 and 0 < fs.n_solver_failures <= fs.n_valid
+
+
+def test_action_set_rejects_an_empty_offset_list():
+    with pytest.raises(ValueError, match="offsets"):
+        ActionSet(offsets=())

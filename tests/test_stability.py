@@ -1,0 +1,289 @@
+"""Rigid-block equilibrium against analytic statics and an independent cvxpy formulation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from bbrl import geometry as geo
+from bbrl import reference, stability
+from bbrl.geometry import Block, Pose
+from bbrl.stability import solver as solver_module
+
+
+def sq(x, z, theta=0.0):
+    return Block("square", Pose(x, z, theta)).polygon
+
+
+def rect(x0, z0, w, h):
+    return np.array([[x0, z0], [x0 + w, z0], [x0 + w, z0 + h], [x0, z0 + h]], dtype=float)
+
+
+def test_block_on_the_floor_is_stable():
+    r = stability.check([sq(0, 0.5)])
+    assert r.stable and r.status == "stable" and r.n_interfaces == 1
+
+
+def test_block_in_the_air_is_unstable():
+    r = stability.check([sq(0, 1.5)])
+    assert not r.stable and r.status == "unstable" and r.margin == 0.0
+
+
+@pytest.mark.parametrize(
+    ("offset", "stable"), [(0.0, True), (0.49, True), (-0.49, True), (0.51, False), (-0.51, False)]
+)
+def test_square_on_square_tips_past_the_support_edge(offset, stable):
+    assert stability.check([sq(0, 0.5), sq(offset, 1.5)]).stable is stable
+
+
+def harmonic_stack(n, factors):
+    """Squares stacked so that block k from the top overhangs the one below by factors[k-1] / (2k)."""
+    rel = [f / (2 * k) for k, f in enumerate(factors, start=1)]  # top-down overhangs
+    xs = [0.0]
+    for d in reversed(rel):  # bottom-up
+        xs.append(xs[-1] + d)
+    return [sq(x, 0.5 + i) for i, x in enumerate(xs)]
+
+
+def analytic_stack_stable(polys):
+    """A stack of unit squares, each on the one below, stands iff every sub-stack's centroid is over its support."""
+    xs = [geo.polygon_centroid(p)[0] for p in polys]
+    for k in range(1, len(xs)):
+        above = np.mean(xs[k:])
+        if abs(above - xs[k - 1]) > 0.5 + 1e-12:
+            return False
+    return True
+
+
+def test_harmonic_stack_with_098_offsets_stands():
+    polys = harmonic_stack(6, [0.98] * 5)
+    assert analytic_stack_stable(polys)
+    assert stability.check(polys).stable
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+def test_harmonic_stack_with_one_102_offset_falls(k):
+    factors = [0.98] * 5
+    factors[k - 1] = 1.02
+    polys = harmonic_stack(6, factors)
+    truth = analytic_stack_stable(polys)
+    assert stability.check(polys).stable is truth
+    if k == 1:
+        assert truth is False  # the top block alone overhangs by 0.51
+
+
+def test_exact_harmonic_stack_is_marginally_stable():
+    r = stability.check(harmonic_stack(6, [1.0] * 5))
+    assert r.stable and r.margin == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+def test_exact_harmonic_stack_with_one_102_offset_falls(k):
+    factors = [1.0] * 5
+    factors[k - 1] = 1.02
+    polys = harmonic_stack(6, factors)
+    assert not analytic_stack_stable(polys)
+    assert not stability.check(polys).stable
+
+
+def test_harmonic_stack_with_all_102_offsets_falls():
+    polys = harmonic_stack(6, [1.02] * 5)
+    assert not analytic_stack_stable(polys)
+    assert not stability.check(polys).stable
+
+
+def plank_on_leg(mu_rect=0.2):
+    """A thin 1 x 0.2 plank lying flush on the 60-degree leg of an upright trapezoid."""
+    trap = Block("trapezoid", Pose(0.0, geo.TRAPEZOID_HEIGHT * 4 / 9)).polygon
+    f = geo.faces(trap[None])
+    s, t, n = f.start[0, 1], f.tangent[0, 1], f.normal[0, 1]
+    p0 = s
+    plank = np.array([p0, p0 + t, p0 + t + mu_rect * n, p0 + mu_rect * n])
+    return [trap, plank]
+
+
+def test_plank_on_a_60_degree_leg_slides_when_mu_is_below_tan_60():
+    polys = plank_on_leg()
+    tan60 = math.tan(math.radians(60))
+    assert not stability.check(polys, mu=tan60 - 0.02).stable
+    assert stability.check(polys, mu=tan60 + 0.02).stable
+
+
+def test_trapezoid_resting_on_its_leg_has_the_hand_derived_margin():
+    # Trapezoid on its right leg: centroid projects 0.833 along the leg, 0.674 above it.
+    poly = Block("trapezoid", Pose(0, 0, 240.0)).polygon
+    poly = poly - [0, poly[:, 1].min()]
+    r = stability.check([poly], mu=0.8)
+    h = geo.TRAPEZOID_HEIGHT
+    c = np.array([0.0, 4 * h / 9])
+    leg0, leg1 = np.array([1.0, 0.0]), np.array([0.5, h])
+    d = leg1 - leg0
+    along = float(np.dot(c - leg0, d))
+    normal = np.array([d[1], -d[0]])
+    height = float(np.dot(leg0 - c, normal))
+    expected = min(min(along, 1 - along) / height, 0.8)
+    assert r.stable
+    assert r.margin == pytest.approx(expected, rel=1e-5)
+
+
+def test_counterweight_makes_a_cantilever_stand():
+    column = sq(0, 0.5)
+    plank = rect(-0.3, 1.0, 2.0, 0.5)  # centroid at x = 0.7, past the column edge at 0.5
+    weight = rect(-0.3, 1.5, 1.0, 1.0)  # centroid at x = 0.2
+    # analytic: plank (w 1.0, x 0.7) + counterweight (w 1.0, x 0.2) -> centroid 0.45 < 0.5
+    assert not stability.check([column, plank]).stable
+    assert stability.check([column, plank, weight]).stable
+    light = rect(-0.3, 1.5, 0.4, 0.4)  # w 0.16 at x -0.1 -> centroid (0.7 - 0.016) / 1.16 = 0.59 > 0.5
+    assert not stability.check([column, plank, light]).stable
+
+
+def test_two_columns_bridged_by_a_plank_stand_and_one_column_does_not():
+    left = [sq(-1, 0.5), sq(-1, 1.5)]
+    right = [sq(1, 0.5), sq(1, 1.5)]
+    plank = rect(-1.5, 2.0, 3.0, 0.5)
+    assert stability.check([*left, *right, plank]).stable
+    assert not stability.check([*left, plank]).stable
+
+
+@pytest.mark.parametrize(
+    ("w", "h", "mu"), [(1.0, 1.0, 0.8), (2.0, 1.0, 0.8), (1.0, 3.0, 0.8), (1.0, 2.0, 0.3), (0.5, 1.0, 0.8)]
+)
+def test_margin_of_one_block_is_min_of_aspect_and_friction(w, h, mu):
+    r = stability.check([rect(0, 0, w, h)], mu=mu)
+    assert r.margin == pytest.approx(min(w / h, mu), rel=1e-6)
+    assert r.margin_left == pytest.approx(r.margin_right, rel=1e-6)
+
+
+def test_margin_of_an_offset_square_is_the_tipping_ratio_of_the_top_block():
+    # top block 0.49 right of centre: tips to the right about x = 0.5 when lambda * 0.5 > 0.01
+    r = stability.check([sq(0, 0.5), sq(0.49, 1.5)])
+    assert r.margin_right == pytest.approx(0.02, abs=1e-6)
+    assert r.margin == pytest.approx(0.02, abs=1e-6)
+
+
+def test_margin_is_zero_when_marginally_stable():
+    r = stability.check([sq(0, 0.5), sq(0.5, 1.5)])
+    assert r.stable and r.margin == pytest.approx(0.0, abs=1e-6)
+
+
+def test_clockwise_polygons_are_reoriented():
+    cw = sq(0, 0.5)[::-1]
+    assert stability.check([cw]).stable
+
+
+@pytest.mark.parametrize(
+    ("polys", "message"),
+    [
+        ([[[0, 0], [1, 0]]], "at least 3 vertices"),
+        ([[[0, 0], [1, 0], [2, 0]]], "zero area"),
+        ([[[0, 0], [2, 0], [1, 0.2], [2, 1], [0, 1]]], "convex"),
+        ([[[0, 0], [1, 0], [1, float("nan")], [0, 1]]], "NaN"),
+        ([[[0, -0.5], [1, -0.5], [1, 0.5], [0, 0.5]]], "below the floor"),
+        ([sq(0, 0.5).tolist(), sq(0.5, 0.5).tolist()], "overlap"),
+        ("nope", "list of polygons"),
+    ],
+)
+def test_invalid_assemblies_raise_a_specific_error(polys, message):
+    with pytest.raises(stability.InvalidAssemblyError, match=message):
+        stability.check(polys)
+
+
+def random_stacks(n, seed):
+    """Random towers of squares and trapezoids (upright or inverted), each block flush on the one below."""
+    rng = np.random.default_rng(seed)
+    h = geo.TRAPEZOID_HEIGHT
+    kinds = [
+        ("square", 0.0, 1.0, 0.5, 1.0),
+        ("trapezoid", 0.0, h, 4 * h / 9, 2.0),
+        ("trapezoid", 180.0, h, 5 * h / 9, 1.0),
+    ]
+    out = []
+    while len(out) < n:
+        polys = []
+        for tower_x in rng.choice([-3.0, 0.0, 3.0], size=rng.integers(1, 3), replace=False):
+            z, x, top = 0.0, tower_x, None
+            for _ in range(rng.integers(1, 6)):
+                shape, theta, height, below_c, bottom = kinds[rng.integers(3)]
+                span = (top if top is not None else 4.0) / 2 + bottom / 2
+                x = x + rng.uniform(-span, span) * 0.9
+                polys.append(Block(shape, Pose(x, z + below_c, theta)).polygon)
+                z += height
+                top = {("square", 0.0): 1.0, ("trapezoid", 0.0): 1.0, ("trapezoid", 180.0): 2.0}[(shape, theta)]
+        try:
+            stability.validate_polygons([p.tolist() for p in polys])
+        except stability.InvalidAssemblyError:
+            continue
+        out.append(polys)
+    return out
+
+
+def test_nnls_path_agrees_with_independent_cvxpy_formulation_on_random_stacks():
+    stacks = random_stacks(300, seed=1)
+    ours = [stability.check(p, margin=False).stable for p in stacks]
+    ref = [reference.is_stable(p) for p in stacks]
+    assert ours == ref
+    assert 30 < sum(ours) < 270  # both outcomes are well represented
+
+
+def test_clarabel_lp_path_agrees_with_nnls_on_random_stacks():
+    for polys in random_stacks(150, seed=2):
+        system = stability.equilibrium_matrices(polys, mu=0.8)
+        nn, _ = stability.feasibility(system.A, system.w)
+        lp, _ = stability.feasibility_lp(system.A, system.w)
+        assert nn == lp
+
+
+def test_margins_agree_with_independent_cvxpy_formulation():
+    checked = 0
+    for polys in random_stacks(60, seed=3):
+        r = stability.check(polys)
+        if not r.stable:
+            continue
+        assert r.margin_right == pytest.approx(reference.margin(polys, direction=1.0), abs=1e-5)
+        assert r.margin_left == pytest.approx(reference.margin(polys, direction=-1.0), abs=1e-5)
+        checked += 1
+    assert checked >= 10
+
+
+def test_solver_failure_is_a_status_not_a_crash(monkeypatch):
+    def broken_nnls(*args, **kwargs):
+        raise RuntimeError("Maximum number of iterations reached")
+
+    class BrokenSolver:
+        def __init__(self, *args, **kwargs):
+            raise ValueError("numerical trouble")
+
+    monkeypatch.setattr(solver_module, "nnls", broken_nnls)
+    monkeypatch.setattr(solver_module.clarabel, "DefaultSolver", BrokenSolver)
+    r = stability.check([sq(0, 0.5), sq(0, 1.5)])
+    assert r.status == "solver_failure" and not r.stable
+
+
+def test_context_candidate_check_matches_full_check():
+    base = [sq(-1, 0.5), sq(1, 0.5), sq(-1, 1.5)]
+    ctx = stability.StabilityContext(np.stack(base))
+    for cand in [sq(-0.5, 2.5), sq(-1.6, 2.5), sq(0, 1.5), sq(3, 0.5), sq(1.0, 1.5), sq(1.6, 1.5)]:
+        ok, _ = ctx.check_candidate(cand)
+        assert ok == stability.check([*base, cand], margin=False).stable
+
+
+def test_block_leaning_on_a_steep_face_only_is_unstable_despite_scipy_nnls_bug():
+    # Regression: on this assembly scipy's nnls returned a suboptimal point with rnorm = 0.0
+    # (scipy/scipy#25389), which read as "stable". The candidate touches only a face whose
+    # normal is 60 degrees from vertical, outside its friction cone (38.7 degrees): it slides.
+    from bbrl.placements import enumerate_candidates
+
+    base = np.stack(
+        [
+            Block("square", Pose(-1.5, 0.5, 0.0)).polygon,
+            Block("trapezoid", Pose(-0.33333333333333315, 0.6735753140545634, 120.0)).polygon,
+            Block("trapezoid", Pose(4.166666666666667, 0.6735753140545634, 120.0)).polygon,
+        ]
+    )
+    c = enumerate_candidates(base, geo.SHAPE_NAMES)
+    (i,) = np.nonzero(np.isclose(c.pose, [1 / 3, 1.058475493514314, 300.0]).all(1))[0]
+    polys = [*base, c.polygon[i]]
+    assert not reference.is_stable(polys)
+    assert not stability.check(polys, margin=False).stable
+    ctx = stability.StabilityContext(base)
+    assert ctx.check_candidate(c.polygon[i]) == (False, "unstable")
