@@ -76,8 +76,12 @@ def beam_search(
     width: int = 64,
     max_blocks: int | None = None,
     per_parent: int | None = None,
+    start: Assembly | None = None,
 ) -> SearchResult:
-    """Fewest-blocks beam search from the empty assembly.
+    """Fewest-blocks beam search from ``start`` (default: the empty assembly).
+
+    The result's ``blocks`` are the whole assembly (``start``'s blocks first). The search
+    goes at most ``max_blocks`` (default ``task.max_blocks``) blocks deep in total.
 
     ``per_parent`` caps how many children of one state enter the next beam (default
     ``max(2, width // 8)``), which keeps the beam diverse instead of filling it with
@@ -87,9 +91,15 @@ def beam_search(
     t0 = time.perf_counter()
     targets = task.target_array
     limit = task.max_blocks if max_blocks is None else max_blocks
-    beam: list[tuple[Assembly, Array]] = [(Assembly(task), targets[:, 1].copy())]  # distance to floor
+    root = Assembly(task) if start is None else start
+    if root.solved(physics.tol):
+        return SearchResult(task.name, True, root.blocks, root.stability(physics).margin, 0, 0.0, width)
+    dist0 = targets[:, 1].copy()  # distance to the floor
+    if len(root):
+        dist0 = np.minimum(dist0, point_polygon_distance(targets, root.polygons).min(0))
+    beam: list[tuple[Assembly, Array]] = [(root, dist0)]
     expanded = 0
-    for _depth in range(limit):
+    for _depth in range(limit - len(root)):
         children: list[tuple[float, int, Assembly, Array]] = []
         seen: set[frozenset] = set()
         solving: list[Assembly] = []
@@ -137,6 +147,46 @@ def beam_search(
     return SearchResult(task.name, False, (), 0.0, expanded, time.perf_counter() - t0, width)
 
 
+def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | None = None) -> SearchResult:
+    """Greedy rollout on the shaped reward: always the placement with the largest ``⟨φ(A), ρ(T)⟩``."""
+    from bbrl import features
+
+    t0 = time.perf_counter()
+    spec = features.FeatureSpec()
+    field = features.reward_field(task, spec)
+    state = Assembly(task) if start is None else start
+    expanded = 0
+    while not state.solved(physics.tol) and len(state) < task.max_blocks:
+        c = state.feasible(physics).candidates
+        expanded += 1
+        if len(c) == 0:
+            break
+        r = features.rewards(features.rasterize(c.polygon, spec), field)
+        state = state.add(c.placement(int(np.argmax(r))).block)
+    solved = state.solved(physics.tol)
+    margin = state.stability(physics).margin if solved else 0.0
+    return SearchResult(task.name, solved, state.blocks if solved else (), margin, expanded,
+                        time.perf_counter() - t0, 1)  # fmt: skip
+
+
+def best_plan(task: Task, physics: Physics = Physics(), width: int = 128, start: Assembly | None = None) -> SearchResult:
+    """The fewest-blocks plan (then the largest margin) of three searches.
+
+    Beam search with and without the per-parent cap, and the greedy rollout on the shaped
+    reward: none dominates on the benchmark (the cap helps towers and hurts some spans; on
+    two far-apart towers the greedy rollout finds a plan where both beams fail).
+    """
+    runs = [
+        beam_search(task, physics, width=width, start=start),
+        beam_search(task, physics, width=width, per_parent=width, start=start),
+        greedy_reward(task, physics, start=start),
+    ]
+    total = sum(r.seconds for r in runs)
+    solved = [r for r in runs if r.solved]
+    best = min(solved, key=lambda r: (len(r.blocks), -r.margin)) if solved else runs[0]
+    return SearchResult(best.task, best.solved, best.blocks, best.margin, sum(r.expanded for r in runs), total, width)
+
+
 def load_known_solutions(path: Path = KNOWN_SOLUTIONS) -> dict[str, list[Block]]:
     """The benchmark's stored solutions: task name → placed blocks in order."""
     data = json.loads(Path(path).read_text(encoding="utf-8"))
@@ -149,7 +199,7 @@ def load_known_solutions(path: Path = KNOWN_SOLUTIONS) -> dict[str, list[Block]]
 def main(argv: list[str] | None = None) -> int:
     """``python -m bbrl.search [--width W] [--tasks t01 t02 …] [--write]``: solve benchmark tasks."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--width", type=int, default=64)
+    ap.add_argument("--width", type=int, default=128)
     ap.add_argument("--tasks", nargs="*", default=None, help="task names or number prefixes (default: all 15)")
     ap.add_argument("--write", action="store_true", help=f"store the solutions in {KNOWN_SOLUTIONS}")
     args = ap.parse_args(argv)
@@ -159,10 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'expanded':>8s} {'s':>7s}")
     for task in tasks:
-        # Two runs, with and without the per-parent cap; keep the fewer blocks (then the larger margin).
-        runs = [beam_search(task, width=args.width), beam_search(task, width=args.width, per_parent=args.width)]
-        runs = [r for r in runs if r.solved] or runs[:1]
-        r = min(runs, key=lambda r: (len(r.blocks), -r.margin))
+        r = best_plan(task, width=args.width)
         results[task.name] = r.as_dict()
         print(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {r.expanded:8d} {r.seconds:7.2f}")
     if args.write:

@@ -1,0 +1,277 @@
+"""``AssemblyEnv``: the construction task as a TorchRL environment (paper §4.1–4.2).
+
+One step places one block. The action is an index into the padded set of feasible
+placements of the current state; the observation carries the images the successor
+features need and enough plain data (placed blocks, decoded candidates) for planners,
+recordings and the robot to turn an index into a placement without access to the env.
+
+Specs (``d = 64``, ``K = k_max``, ``B = block_capacity``)::
+
+    observation:  state            float32 (d, d)      ψ(S) = Σ φ(A_i)
+                  task             float32 (2, d, d)   ξ(T): obstacles, targets
+                  reward_field     float32 (d, d)      ρ(T)
+                  candidates       bool    (K, d, d)   φ of every feasible placement, zero-padded
+                  action_mask      bool    (K,)        which candidate slots are real
+                  candidate_params float64 (K, 4)      shape index, x, z, theta (degrees)
+                  blocks           float64 (B, 4)      the placed blocks (same layout), zero-padded
+                  n_blocks         int64   (1,)
+                  targets_reached  int64   (1,)        how many targets are reached
+                  n_targets        int64   (1,)
+                  task_index       int64   (1,)        index into the env's task list
+                  outcome          int64   (1,)        OUTCOMES code (0 running)
+    action:       action           int64   ()          index into the candidates
+    reward:       reward           float32 (1,)        r(A, T) = ⟨φ(A), ρ(T)⟩ of the block as executed
+    done:         done, terminated, truncated  bool (1,)
+
+``terminated`` when every target is reached, when no feasible placement is left, when the
+observed assembly is invalid or unstable (a *collapse*, possible only with a noisy or
+robot backend) or when the backend aborts; ``truncated`` after ``max_blocks`` blocks.
+``K`` must hold every feasible placement: a state with more raises
+:class:`ActionSetOverflow` instead of silently dropping placements.
+
+A reset picks the next task round-robin (or uniformly at random with
+``task_order="random"``); a reset tensordict holding ``task_index`` picks that task.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from bbrl import features
+from bbrl.assembly import Assembly, Physics
+from bbrl.backend import ABORTED, Backend, Execution, SimBackend
+from bbrl.features import FeatureSpec
+from bbrl.geometry import SHAPE_NAMES, Block, Pose
+from bbrl.placements import FeasibleSet
+from bbrl.tasks import Task
+
+#: Episode outcome codes (``outcome`` observation) and their names.
+OUTCOMES = ("running", "solved", "dead_end", "max_blocks", "collapse", "aborted")
+RUNNING, SOLVED, DEAD_END, MAX_BLOCKS, COLLAPSE, ABORTED_OUTCOME = range(6)
+DEFAULT_K_MAX = 160
+
+
+class ActionSetOverflow(RuntimeError):
+    """A state has more feasible placements than the env's ``k_max`` slots."""
+
+
+def block_params(blocks: list[Block] | tuple[Block, ...]) -> np.ndarray:
+    """``(n, 4)`` float64 rows ``(shape index, x, z, theta)`` for blocks."""
+    return np.array(
+        [[SHAPE_NAMES.index(b.shape), b.pose.x, b.pose.z, b.pose.theta] for b in blocks], np.float64
+    ).reshape(-1, 4)
+
+
+def blocks_from_params(params: np.ndarray | torch.Tensor, n: int) -> tuple[Block, ...]:
+    """Inverse of :func:`block_params` for the first ``n`` rows."""
+    rows = params[:n].tolist() if isinstance(params, torch.Tensor) else np.asarray(params)[:n].tolist()
+    return tuple(Block(SHAPE_NAMES[int(s)], Pose(float(x), float(z), float(t))) for s, x, z, t in rows)
+
+
+class AssemblyEnv(EnvBase):
+    """Block-by-block construction on a list of tasks; see the module docstring for the specs."""
+
+    batch_locked = True
+
+    def __init__(
+        self,
+        tasks: list[Task],
+        backend: Backend | None = None,
+        physics: Physics = Physics(),
+        feature_spec: FeatureSpec = FeatureSpec(),
+        k_max: int = DEFAULT_K_MAX,
+        task_order: str = "round_robin",
+        device: str | torch.device = "cpu",
+        seed: int | None = None,
+    ) -> None:
+        super().__init__(device=device, batch_size=torch.Size([]))
+        if not tasks:
+            raise ValueError("AssemblyEnv needs at least one task")
+        if task_order not in ("round_robin", "random"):
+            raise ValueError(f"task_order must be 'round_robin' or 'random', got {task_order!r}")
+        self.tasks = list(tasks)
+        self.backend = backend if backend is not None else SimBackend()
+        self.physics = physics
+        self.feature_spec = feature_spec
+        self.k_max = int(k_max)
+        self.task_order = task_order
+        self.block_capacity = max(t.max_blocks for t in self.tasks)
+        self._next_task = 0
+        self._rng = np.random.default_rng(seed)
+        self._task_images = [features.task_image(t, feature_spec) for t in self.tasks]
+        self._reward_fields = [features.reward_field(t, feature_spec) for t in self.tasks]
+        self._make_specs()
+        # Current episode (python-side mirror of the observation).
+        self.task_index = 0
+        self.assembly = Assembly(self.tasks[0])
+        self.feasible: FeasibleSet | None = None
+        self.last_execution: Execution | None = None
+        self._state_img = np.zeros((feature_spec.size, feature_spec.size), np.float32)
+        self._cand_imgs = np.zeros((0, feature_spec.size, feature_spec.size), bool)
+        if seed is not None:
+            self.set_seed(seed)
+
+    def _make_specs(self) -> None:
+        d, k, b = self.feature_spec.size, self.k_max, self.block_capacity
+        n_t = max(len(t.targets) for t in self.tasks)
+        dev = self.device
+        self.observation_spec = Composite(
+            state=Unbounded((d, d), dtype=torch.float32, device=dev),
+            task=Unbounded((2, d, d), dtype=torch.float32, device=dev),
+            reward_field=Unbounded((d, d), dtype=torch.float32, device=dev),
+            candidates=Binary(shape=(k, d, d), dtype=torch.bool, device=dev),
+            action_mask=Binary(n=k, dtype=torch.bool, device=dev),
+            # float64: poses must round-trip exactly (contacts are decided at 1e-6 block units).
+            candidate_params=Unbounded((k, 4), dtype=torch.float64, device=dev),
+            blocks=Unbounded((b, 4), dtype=torch.float64, device=dev),
+            n_blocks=Bounded(0, b, (1,), dtype=torch.int64, device=dev),
+            targets_reached=Bounded(0, n_t, (1,), dtype=torch.int64, device=dev),
+            n_targets=Bounded(1, n_t, (1,), dtype=torch.int64, device=dev),
+            task_index=Bounded(0, len(self.tasks) - 1, (1,), dtype=torch.int64, device=dev),
+            outcome=Bounded(0, len(OUTCOMES) - 1, (1,), dtype=torch.int64, device=dev),
+            device=dev,
+        )
+        self.action_spec = Categorical(n=k, shape=(), dtype=torch.int64, device=dev)
+        self.reward_spec = Unbounded((1,), dtype=torch.float32, device=dev)
+        self.full_done_spec = Composite(
+            done=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
+            terminated=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
+            truncated=Categorical(2, shape=(1,), dtype=torch.bool, device=dev),
+            device=dev,
+        )
+
+    # ------------------------------------------------------------------ TorchRL API
+    def _set_seed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+        self.backend.seed(seed)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if tensordict is not None and "task_index" in tensordict.keys():
+            idx = int(tensordict.get("task_index").reshape(-1)[0])
+            if not 0 <= idx < len(self.tasks):
+                raise IndexError(f"task_index {idx} out of range for {len(self.tasks)} tasks")
+        elif self.task_order == "random":
+            idx = int(self._rng.integers(len(self.tasks)))
+        else:
+            idx = self._next_task
+            self._next_task = (self._next_task + 1) % len(self.tasks)
+        self.task_index = idx
+        task = self.tasks[idx]
+        self.last_execution = None
+        self.assembly = Assembly(task, tuple(self.backend.reset(task)))
+        self._state_img = features.state_image(self.assembly.polygons, self.feature_spec)
+        self._update_feasible()
+        out = self._observation(RUNNING)
+        out.update(self._done(False, False))
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        idx = int(tensordict.get("action").reshape(-1)[0])
+        assert self.feasible is not None
+        if not 0 <= idx < len(self.feasible):
+            raise ValueError(
+                f"action {idx} is masked: the state has {len(self.feasible)} feasible placements "
+                f"(task {self.tasks[self.task_index].name}, {len(self.assembly)} blocks)"
+            )
+        command = self.feasible.candidates.placement(idx).block
+        task = self.tasks[self.task_index]
+        ex = self.backend.execute(task, self.assembly.blocks, command)
+        self.last_execution = ex
+        if ex.status == ABORTED or ex.executed is None:
+            self.feasible = FeasibleSet(self.feasible.candidates.subset(np.zeros(0, np.int64)), 0, 0, 0)
+            self._cand_imgs = self._cand_imgs[:0]
+            return self._finish(0.0, ABORTED_OUTCOME, terminated=True)
+        exact = ex.executed == command and ex.blocks == (*self.assembly.blocks, command)
+        if exact:
+            img = self._cand_imgs[idx]
+            self._state_img = self._state_img + img
+        else:
+            img = features.rasterize(ex.executed.polygon[None], self.feature_spec)[0]
+            self._state_img = features.state_image(Assembly(task, ex.blocks).polygons, self.feature_spec)
+        reward = float(features.rewards(img[None], self._reward_fields[self.task_index])[0])
+        self.assembly = Assembly(task, ex.blocks)
+        if not exact and not self._observed_state_holds():
+            self.feasible = FeasibleSet(self.feasible.candidates.subset(np.zeros(0, np.int64)), 0, 0, 0)
+            self._cand_imgs = self._cand_imgs[:0]
+            return self._finish(reward, COLLAPSE, terminated=True)
+        self._update_feasible()
+        if self.assembly.solved(self.physics.tol):
+            return self._finish(reward, SOLVED, terminated=True)
+        if len(self.feasible) == 0:
+            return self._finish(reward, DEAD_END, terminated=True)
+        if len(self.assembly) >= task.max_blocks:
+            return self._finish(reward, MAX_BLOCKS, truncated=True)
+        return self._finish(reward, RUNNING)
+
+    # ------------------------------------------------------------------ helpers
+    def _observed_state_holds(self) -> bool:
+        """Whether an observed (non-exact) assembly is valid and stable under the env's tolerances."""
+        a = self.assembly
+        return a.is_valid(self.physics) and a.stability(self.physics, margin=False).stable
+
+    def _update_feasible(self) -> None:
+        fs = self.assembly.feasible(self.physics)
+        if len(fs) > self.k_max:
+            raise ActionSetOverflow(
+                f"task {self.assembly.task.name} with {len(self.assembly)} blocks has {len(fs)} feasible "
+                f"placements, more than k_max = {self.k_max}; raise env.k_max (no placement is dropped silently)"
+            )
+        self.feasible = fs
+        self._cand_imgs = features.rasterize(fs.candidates.polygon, self.feature_spec)
+
+    def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
+        out = self._observation(outcome)
+        out.set("reward", torch.tensor([reward], dtype=torch.float32, device=self.device))
+        out.update(self._done(terminated, truncated))
+        return out
+
+    def _done(self, terminated: bool, truncated: bool) -> dict[str, torch.Tensor]:
+        dev = self.device
+        return {
+            "done": torch.tensor([terminated or truncated], device=dev),
+            "terminated": torch.tensor([terminated], device=dev),
+            "truncated": torch.tensor([truncated], device=dev),
+        }
+
+    def _observation(self, outcome: int) -> TensorDict:
+        d, k, b = self.feature_spec.size, self.k_max, self.block_capacity
+        fs = self.feasible
+        n_c = 0 if fs is None else len(fs)
+        cands = torch.zeros((k, d, d), dtype=torch.bool)
+        cands[:n_c] = torch.from_numpy(self._cand_imgs[:n_c])
+        mask = torch.zeros(k, dtype=torch.bool)
+        mask[:n_c] = True
+        # Keep the action spec's mask in step with the state, so that rand_action() (and so
+        # check_env_specs and rollouts without a policy) draw feasible placements only.
+        self.action_spec.update_mask(mask if n_c else None)
+        cparams = torch.zeros((k, 4), dtype=torch.float64)
+        if n_c:
+            c = fs.candidates
+            cparams[:n_c] = torch.from_numpy(np.concatenate([c.shape[:, None], c.pose], 1))
+        blocks = torch.zeros((b, 4), dtype=torch.float64)
+        nb = len(self.assembly)
+        blocks[:nb] = torch.from_numpy(block_params(self.assembly.blocks)[:b])
+        reached = int(self.assembly.reached(self.physics.tol).sum())
+        task = self.tasks[self.task_index]
+        return TensorDict(
+            {
+                "state": torch.from_numpy(self._state_img.copy()),
+                "task": torch.from_numpy(self._task_images[self.task_index]),
+                "reward_field": torch.from_numpy(self._reward_fields[self.task_index]),
+                "candidates": cands,
+                "action_mask": mask,
+                "candidate_params": cparams,
+                "blocks": blocks,
+                "n_blocks": torch.tensor([nb], dtype=torch.int64),
+                "targets_reached": torch.tensor([reached], dtype=torch.int64),
+                "n_targets": torch.tensor([len(task.targets)], dtype=torch.int64),
+                "task_index": torch.tensor([self.task_index], dtype=torch.int64),
+                "outcome": torch.tensor([outcome], dtype=torch.int64),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )

@@ -1,0 +1,135 @@
+"""Policies that need no learning, usable on :class:`bbrl.env.AssemblyEnv` like any TorchRL policy.
+
+* :class:`RandomPolicy` — a uniformly random feasible placement;
+* :class:`GreedyPolicy` — the placement with the best immediate reward ``⟨φ(A), ρ(T)⟩``;
+* :class:`BeamPolicy` — follows a fewest-blocks beam-search plan (:mod:`bbrl.search`) and
+  replans from the observed state whenever it differs from the plan (closed loop), so it
+  also drives noisy and robot backends. This is the no-learning reference.
+
+Each reads only the observation (``action_mask``, ``candidates``, ``reward_field``,
+``blocks``, ``task_index``…) and writes ``action``; batched tensordicts (from
+``SerialEnv``/``ParallelEnv``/collectors) are handled row by row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from bbrl.assembly import Assembly, Physics
+from bbrl.env import blocks_from_params
+from bbrl.geometry import SHAPE_NAMES, Block
+from bbrl.search import best_plan
+from bbrl.tasks import Task
+
+
+class _RowPolicy(TensorDictModuleBase):
+    """Base: apply :meth:`choose` to every row of a (possibly batched) tensordict."""
+
+    in_keys: list = ["action_mask"]
+    out_keys: list = ["action"]
+
+    def choose(self, td: TensorDictBase) -> int:
+        raise NotImplementedError
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims == 0:
+            tensordict.set("action", torch.tensor(self.choose(tensordict), dtype=torch.int64))
+            return tensordict
+        flat = tensordict.reshape(-1)
+        acts = torch.tensor([self.choose(flat[i]) for i in range(flat.shape[0])], dtype=torch.int64)
+        tensordict.set("action", acts.reshape(tensordict.batch_size))
+        return tensordict
+
+
+def _feasible_indices(td: TensorDictBase) -> np.ndarray:
+    idx = torch.nonzero(td.get("action_mask").reshape(-1)).reshape(-1).cpu().numpy()
+    if len(idx) == 0:
+        raise ValueError("no feasible placement in this state (action_mask is all False)")
+    return idx
+
+
+class RandomPolicy(_RowPolicy):
+    """A uniformly random feasible placement (seeded)."""
+
+    def __init__(self, seed: int | None = None) -> None:
+        super().__init__()
+        self._rng = np.random.default_rng(seed)
+
+    def choose(self, td: TensorDictBase) -> int:
+        return int(self._rng.choice(_feasible_indices(td)))
+
+
+class GreedyPolicy(_RowPolicy):
+    """The feasible placement with the largest immediate reward ``⟨φ(A), ρ(T)⟩`` (ties: lowest index)."""
+
+    in_keys: list = ["action_mask", "candidates", "reward_field"]
+
+    def choose(self, td: TensorDictBase) -> int:
+        idx = _feasible_indices(td)
+        imgs = td.get("candidates")[torch.as_tensor(idx)]
+        r = (imgs.float() * td.get("reward_field")).flatten(-2).sum(-1)
+        return int(idx[int(torch.argmax(r))])
+
+
+class BeamPolicy(_RowPolicy):
+    """Follow a fewest-blocks beam-search plan; replan from the observed state when it leaves the plan."""
+
+    in_keys: list = ["action_mask", "candidate_params", "blocks", "n_blocks", "task_index"]
+
+    def __init__(self, tasks: list[Task], physics: Physics = Physics(), width: int = 128, match_tol: float = 1e-4):
+        super().__init__()
+        self.tasks = list(tasks)
+        self.physics = physics
+        self.width = width
+        self.match_tol = match_tol
+        self._plans: dict[int, tuple[Block, ...]] = {}
+        self.replans = 0
+
+    def plan(self, task_index: int, state: Assembly) -> tuple[Block, ...]:
+        """The plan for ``state`` (whole assembly, state's blocks first); cached while the state follows it."""
+        plan = self._plans.get(task_index)
+        n = len(state)
+        if plan is None or len(plan) <= n or not _same_blocks(plan[:n], state.blocks, self.match_tol):
+            r = best_plan(state.task, self.physics, width=self.width, start=state)
+            if not r.solved:  # fall back to the widest reach we can: keep the state, greedy next step
+                plan = state.blocks
+            else:
+                plan = r.blocks
+            self._plans[task_index] = plan
+            self.replans += 1
+        return plan
+
+    def choose(self, td: TensorDictBase) -> int:
+        idx = _feasible_indices(td)
+        t = int(td.get("task_index").reshape(-1)[0])
+        n = int(td.get("n_blocks").reshape(-1)[0])
+        state = Assembly(self.tasks[t], blocks_from_params(td.get("blocks"), n))
+        plan = self.plan(t, state)
+        params = td.get("candidate_params")[torch.as_tensor(idx)].cpu().numpy()
+        if len(plan) <= n:  # no plan reaches the targets from here: take the first feasible placement
+            return int(idx[0])
+        nxt = plan[n]
+        same = params[:, 0] == SHAPE_NAMES.index(nxt.shape)
+        d = np.abs(params[:, 1] - nxt.pose.x) + np.abs(params[:, 2] - nxt.pose.z)
+        d += np.abs(((params[:, 3] - nxt.pose.theta + 180.0) % 360.0) - 180.0) / 360.0
+        d[~same] = np.inf
+        best = int(np.argmin(d))
+        if not np.isfinite(d[best]):
+            raise RuntimeError(f"planned block {nxt} is not among the feasible placements")
+        return int(idx[best])
+
+
+def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float) -> bool:
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        if x.shape != y.shape:
+            return False
+        if abs(x.pose.x - y.pose.x) > tol or abs(x.pose.z - y.pose.z) > tol:
+            return False
+        if abs(((x.pose.theta - y.pose.theta + 180.0) % 360.0) - 180.0) > 1e-2:
+            return False
+    return True

@@ -1,0 +1,4 @@
+# tasks=files tasks.files=[a.yaml,b.yaml]: arbitrary task files
+kind: files
+names: null
+files: []

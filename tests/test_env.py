@@ -1,0 +1,163 @@
+"""AssemblyEnv: specs, masks, termination, the backend seam, collectors and batched envs."""
+
+import functools
+
+import numpy as np
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.envs import ActionMask, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from bbrl.backend import Backend, Execution, SimBackend
+from bbrl.env import COLLAPSE, MAX_BLOCKS, SOLVED, ActionSetOverflow, AssemblyEnv
+from bbrl.geometry import Block, Pose
+from bbrl.planners import RandomPolicy
+from bbrl.search import load_known_solutions
+from bbrl.tasks import Task, benchmark
+
+TASKS = benchmark()
+SOLUTIONS = load_known_solutions()
+
+
+def make_env(tasks=None, **kw):
+    return AssemblyEnv(tasks or TASKS[:2], **kw)
+
+
+@pytest.mark.parametrize("index", range(15))
+def test_check_env_specs_passes_for_every_benchmark_task(index):
+    check_env_specs(AssemblyEnv([TASKS[index]], seed=index))
+
+
+def test_step_returns_every_declared_done_key_and_a_reward_of_shape_1():
+    env = make_env()
+    td = env.reset()
+    td["action"] = torch.tensor(0)
+    out = env._step(td)
+    for key in env.full_done_spec.keys():
+        assert key in out.keys(), key
+    assert out["reward"].shape == torch.Size([1])
+    assert out["reward"].dtype == torch.float32
+
+
+def test_random_rollout_under_action_mask_never_picks_a_masked_index():
+    env = TransformedEnv(make_env(seed=0), ActionMask())
+    r = env.rollout(60, break_when_any_done=False)
+    picked = r["action_mask"].gather(-1, r["action"].unsqueeze(-1)).squeeze(-1)
+    assert picked.all()
+    assert (r["action_mask"].sum(-1) > 0).all()
+
+
+def test_masked_action_is_rejected_with_a_clear_error():
+    env = make_env()
+    td = env.reset()
+    td["action"] = torch.tensor(int(td["action_mask"].sum()))  # first padded slot
+    with pytest.raises(ValueError, match="masked"):
+        env.step(td)
+
+
+def test_known_solution_of_t01_terminates_as_solved():
+    env = AssemblyEnv([TASKS[0]])
+    td = env.reset()
+    for k, block in enumerate(SOLUTIONS[TASKS[0].name]):
+        params = td["candidate_params"][td["action_mask"]].numpy()
+        d = np.abs(params[:, 1] - block.pose.x) + np.abs(params[:, 2] - block.pose.z)
+        td["action"] = torch.tensor(int(np.argmin(d)))
+        td = env.step(td)
+        nxt = td["next"]
+        last = k == len(SOLUTIONS[TASKS[0].name]) - 1
+        assert bool(nxt["terminated"]) is last and not bool(nxt["truncated"])
+        td = env.step_mdp(td)
+    assert int(td["outcome"]) == SOLVED and int(td["targets_reached"]) == 1 and bool(td["done"])
+
+
+def test_episode_is_truncated_at_max_blocks():
+    env = AssemblyEnv([Task("high", ((0.0, 9.5),), max_blocks=2)], seed=0)
+    r = env.rollout(5, break_when_any_done=True)
+    assert r.shape[0] == 2
+    assert bool(r["next", "truncated"][-1]) and not bool(r["next", "terminated"][-1])
+    assert int(r["next", "outcome"][-1]) == MAX_BLOCKS
+
+
+def test_more_feasible_placements_than_slots_raises_instead_of_truncating():
+    with pytest.raises(ActionSetOverflow, match="k_max"):
+        AssemblyEnv([TASKS[0]], k_max=10).reset()
+
+
+def test_candidates_are_the_images_of_the_decoded_placements():
+    env = make_env()
+    td = env.reset()
+    n = int(td["action_mask"].sum())
+    assert not td["candidates"][n:].any() and td["candidates"][:n].flatten(1).any(1).all()
+    assert (td["candidate_params"][:n, 0] >= 0).all()
+
+
+def test_reset_can_pick_a_given_task_and_round_robin_otherwise():
+    env = make_env(TASKS[:3])
+    assert [int(env.reset()["task_index"]) for _ in range(4)] == [0, 1, 2, 0]
+    td = env.reset(TensorDict({"task_index": torch.tensor([2])}, batch_size=[]))
+    assert int(td["task_index"]) == 2
+
+
+def test_same_seed_gives_the_same_rollout():
+    def run():
+        env = make_env(TASKS, seed=3, task_order="random", backend=SimBackend(noise_xz=0.01, seed=3))
+        return env.rollout(25, policy=RandomPolicy(seed=3), break_when_any_done=False)
+
+    a, b = run(), run()
+    assert torch.equal(a["action"], b["action"]) and torch.equal(a["task_index"], b["task_index"])
+    assert torch.equal(a["next", "blocks"], b["next", "blocks"])
+
+
+def test_noisy_backend_continues_from_the_executed_state():
+    backend = SimBackend(noise_xz=0.01, noise_theta_deg=0.3, seed=0)
+    env = AssemblyEnv([TASKS[0]], backend=backend)
+    env.physics = type(env.physics)(tol=0.05, angle_tol_deg=3.0)
+    td = env.reset()
+    td["action"] = torch.tensor(0)
+    td = env.step(td)
+    commanded = env.feasible  # the feasible set of the new state
+    executed = env.last_execution.executed
+    assert env.assembly.blocks == (executed,)
+    assert np.allclose(td["next", "blocks"][0, 1:].numpy(), [executed.pose.x, executed.pose.z, executed.pose.theta])
+    assert commanded is not None
+
+
+class FloatingBackend(Backend):
+    """Reports every block 0.5 above where it was commanded: the observed structure cannot stand."""
+
+    def execute(self, task, blocks, command):
+        landed = Block(command.shape, Pose(command.pose.x, command.pose.z + 0.5, command.pose.theta))
+        return Execution((*blocks, landed), landed)
+
+
+def test_an_unstable_observed_state_ends_the_episode_as_a_collapse():
+    env = AssemblyEnv([TASKS[0]], backend=FloatingBackend())
+    td = env.reset()
+    td["action"] = torch.tensor(0)
+    nxt = env.step(td)["next"]
+    assert bool(nxt["terminated"]) and int(nxt["outcome"]) == COLLAPSE
+
+
+def test_env_runs_inside_a_torchrl_collector():
+    env = make_env(seed=0)
+    collector = Collector(
+        env, RandomPolicy(seed=0), frames_per_batch=8, total_frames=16, auto_register_policy_transforms=False
+    )
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 2 and batches[0].shape == torch.Size([8])
+    assert batches[0]["candidates"].dtype == torch.bool
+
+
+def test_env_runs_under_serial_and_parallel_env():
+    make = functools.partial(AssemblyEnv, TASKS[:2], seed=0)
+    serial = SerialEnv(2, make)
+    r = serial.rollout(3, policy=RandomPolicy(seed=0), break_when_any_done=False)
+    assert r.shape == torch.Size([2, 3])
+    serial.close()
+    par = ParallelEnv(2, make, mp_start_method="fork")
+    r = par.rollout(3, policy=RandomPolicy(seed=0), break_when_any_done=False)
+    assert r.shape == torch.Size([2, 3]) and r["action_mask"].any(-1).all()
+    par.close()

@@ -1,0 +1,99 @@
+"""Image features: the rasterisation rule, ψ, ξ, ρ and the reward, against hand values and shapely."""
+
+import numpy as np
+import pytest
+import shapely
+
+from bbrl import features
+from bbrl.features import FeatureSpec, rasterize, reward_field, rewards, state_image, task_image
+from bbrl.geometry import Block, Pose
+from bbrl.tasks import Obstacle, Task
+
+SPEC = FeatureSpec()
+
+
+def square(x, z):
+    return Block("square", Pose(x, z)).polygon
+
+
+def test_unit_square_on_the_floor_covers_the_hand_computed_pixels():
+    # pixel centres x = -5 + (j + .5) * 10/64 in [-0.5, 0.5] <=> j = 29..34; z in [0, 1] <=> i = 58..63
+    img = rasterize(square(0.0, 0.5)[None])[0]
+    rows, cols = np.nonzero(img)
+    assert img.sum() == 36
+    assert set(rows) == set(range(58, 64)) and set(cols) == set(range(29, 35))
+
+
+def test_rasterisation_matches_shapely_pixel_centre_containment():
+    rng = np.random.default_rng(0)
+    polys = np.stack(
+        [Block(rng.choice(["square", "trapezoid"]), Pose(rng.uniform(-5, 5), rng.uniform(0, 10), rng.uniform(0, 360))).polygon
+         for _ in range(100)]
+    )  # fmt: skip
+    img = rasterize(polys)
+    xc, zc = SPEC.centres
+    pts = shapely.points(*np.meshgrid(xc, zc))
+    for k in range(len(polys)):
+        truth = shapely.covers(shapely.Polygon(polys[k]), pts)
+        assert np.array_equal(img[k], truth)
+
+
+def test_state_image_is_the_sum_of_block_images():
+    polys = np.stack([square(0.0, 0.5), square(1.0, 0.5), square(0.5, 1.5)])
+    psi = state_image(polys)
+    assert np.array_equal(psi, rasterize(polys).sum(0))
+    assert psi.max() == 1.0  # touching blocks on the half-unit lattice share no pixel
+
+
+def test_task_image_channels_hold_obstacles_and_targets():
+    task = Task("t", ((2.0, 3.0),), (Obstacle(-2.0, 0.5, 1.0),))
+    xi = task_image(task)
+    assert xi.shape == (2, 64, 64)
+    assert xi[0].sum() == rasterize(task.obstacle_polygons).sum()
+    i, j = int((10 - 3.0) / SPEC.pitch), int((2.0 + 5) / SPEC.pitch)
+    assert xi[1, i, j] == 1.0 and xi[1].sum() == 9  # a 3 x 3 square around the target pixel
+
+
+def test_reward_field_peaks_at_the_target_and_charges_C_far_away():
+    task = Task("t", ((0.0, 5.0),))
+    rho = reward_field(task) * SPEC.pixels_per_unit_area
+    xc, zc = SPEC.centres
+    i, j = np.unravel_index(np.argmax(rho), rho.shape)
+    assert abs(xc[j]) < SPEC.pitch and abs(zc[i] - 5.0) < SPEC.pitch
+    assert rho.max() == pytest.approx(1.0 - SPEC.cost, abs=0.01)
+    assert rho[-1, 0] == pytest.approx(-SPEC.cost, abs=1e-3)
+
+
+def test_reward_is_the_inner_product_of_action_image_and_reward_field():
+    task = Task("t", ((0.0, 2.5),))
+    poly = square(0.0, 2.0)
+    rho = reward_field(task)
+    xc, zc = SPEC.centres
+    inside = shapely.covers(shapely.Polygon(poly), shapely.points(*np.meshgrid(xc, zc)))
+    assert rewards(rasterize(poly[None]), rho)[0] == pytest.approx(float(rho[inside].sum()), rel=1e-5)
+
+
+def test_placing_a_block_beside_a_target_before_reaching_it_never_pays():
+    # The documented choice of sigma and C: hovering next to a target must not beat reaching it.
+    gamma = 0.9
+    task = Task("t", ((0.0, 2.5),))
+    rho = reward_field(task)
+    beside = rewards(rasterize(square(0.0, 1.49)[None]), rho)[0]  # just below, not touching it
+    reach = rewards(rasterize(square(0.5, 2.0)[None]), rho)[0]  # touches it at a corner
+    assert beside + gamma * reach <= reach
+
+
+def test_feature_spec_validates_its_parameters():
+    with pytest.raises(ValueError, match="sigma"):
+        FeatureSpec(sigma=0)
+    with pytest.raises(ValueError, match="cost"):
+        FeatureSpec(cost=-1)
+
+
+def test_torch_and_numpy_rewards_agree():
+    import torch
+
+    task = Task("t", ((0.0, 2.5),))
+    imgs = rasterize(np.stack([square(0.0, 0.5), square(0.0, 1.5)]))
+    rho = reward_field(task)
+    assert np.allclose(features.rewards(torch.from_numpy(imgs), torch.from_numpy(rho)).numpy(), rewards(imgs, rho))

@@ -1,0 +1,63 @@
+"""Planner policies on the env: random, greedy (hand-checked) and closed-loop beam search."""
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from bbrl.assembly import Physics
+from bbrl.backend import SimBackend
+from bbrl.env import SOLVED, AssemblyEnv
+from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
+from bbrl.rollout import run_episode
+from bbrl.search import load_known_solutions
+from bbrl.tasks import benchmark
+
+TASKS = {t.name: t for t in benchmark()}
+SOLUTIONS = load_known_solutions()
+
+
+def tiny_td(rewards_per_candidate, mask):
+    k = len(mask)
+    cands = torch.zeros((k, 4, 4), dtype=torch.bool)
+    field = torch.zeros((4, 4))
+    for i, r in enumerate(rewards_per_candidate):
+        cands[i, 0, i % 4] = True
+        field[0, i % 4] = r
+    return TensorDict({"candidates": cands, "reward_field": field, "action_mask": torch.tensor(mask)}, batch_size=[])
+
+
+def test_greedy_picks_the_best_immediate_reward_among_feasible_candidates():
+    td = tiny_td([0.1, 0.7, 0.3, 0.9], [True, True, True, False])  # the best one is masked
+    assert int(GreedyPolicy()(td)["action"]) == 1
+
+
+def test_random_policy_only_picks_feasible_candidates():
+    pol = RandomPolicy(seed=0)
+    mask = [False, True, False, True]
+    picks = {int(pol(tiny_td([0, 0, 0, 0], mask))["action"]) for _ in range(50)}
+    assert picks == {1, 3}
+
+
+def test_policies_handle_batched_tensordicts():
+    td = torch.stack([tiny_td([0.1, 0.7, 0.3, 0.2], [True] * 4), tiny_td([0.9, 0.1, 0.3, 0.2], [True] * 4)])
+    assert GreedyPolicy()(td)["action"].tolist() == [1, 0]
+
+
+def test_beam_policy_solves_t13_with_as_few_blocks_as_the_known_solution():
+    task = TASKS["t13_keystone"]
+    env = AssemblyEnv([task])
+    r = run_episode(env, BeamPolicy([task], width=32), 0)
+    assert r.solved and r.n_blocks == len(SOLUTIONS[task.name])
+
+
+def test_beam_policy_replans_from_the_observed_state_under_placement_noise():
+    task = TASKS["t01_column"]
+    physics = Physics(tol=0.04, angle_tol_deg=3.0)
+    env = AssemblyEnv([task], backend=SimBackend(noise_xz=0.01, noise_theta_deg=0.5, seed=1), physics=physics)
+    pol = BeamPolicy([task], physics, width=16)
+    r = run_episode(env, pol, 0)
+    assert r.solved and int(SOLVED) == 1
+    assert pol.replans >= 2  # the noisy first block left the plan, so it planned again from what it saw
+    executed = np.array([[p["x"], p["z"]] for p in r.placements])
+    commanded = np.array([[s.commanded["x"], s.commanded["z"]] for s in r.steps])
+    assert not np.allclose(executed, commanded)
