@@ -128,15 +128,63 @@ def bench_stability(samples: int, seed: int) -> None:
               f"{np.median(sizes):18.0f}")  # fmt: skip
 
 
+def bench_env(episodes_per_task: int, seed: int) -> None:
+    """Random-policy env throughput; step latency by the number of blocks of the state it computes."""
+    import torch
+    from tensordict import TensorDict
+
+    from bbrl.env import AssemblyEnv
+    from bbrl.planners import RandomPolicy
+
+    tasks = benchmark()
+    env = AssemblyEnv(tasks, seed=seed)
+    policy = RandomPolicy(seed)
+    lat: dict[int, list[tuple[float, float, float, float]]] = {}
+    n_steps, t_all = 0, 0.0
+    for _ in range(episodes_per_task):
+        for ti in range(len(tasks)):
+            t0 = time.perf_counter()
+            td = env.reset(TensorDict({"task_index": torch.tensor([ti])}, batch_size=[]))
+            dt = time.perf_counter() - t0
+            t_all += dt
+            tm = env.last_timing
+            lat.setdefault(0, []).append((dt, tm["feasible_s"], tm["render_s"], tm["observe_s"]))
+            while True:
+                td = policy(td)
+                t0 = time.perf_counter()
+                td = env.step(td)
+                dt = time.perf_counter() - t0
+                t_all += dt
+                n_steps += 1
+                tm = env.last_timing
+                lat.setdefault(len(env.assembly), []).append((dt, tm["feasible_s"], tm["render_s"], tm["observe_s"]))
+                if bool(td["next", "done"]):
+                    break
+                td = env.step_mdp(td)
+    print(f"random policy, {episodes_per_task} episode(s) per task on the 15 tasks: {n_steps} steps, "
+          f"{n_steps / t_all:.1f} env steps/s (env time only)")  # fmt: skip
+    print(f"{'blocks':>6s} {'n':>5s} {'step ms':>8s} {'feasible':>9s} {'render':>7s} {'tensors':>8s}   (medians)")
+    for n in sorted(lat):
+        a = np.array(lat[n]) * 1e3
+        label = f"{n}" + (" (reset)" if n == 0 else "")
+        print(f"{label:>6s} {len(a):5d} {np.median(a[:, 0]):8.2f} {np.median(a[:, 1]):9.2f} "
+              f"{np.median(a[:, 2]):7.2f} {np.median(a[:, 3]):8.2f}")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
     s = sub.add_parser("stability", help="stability check vs cvxpy; feasible-set time at 0/5/10 blocks")
     s.add_argument("--samples", type=int, default=400)
     s.add_argument("--seed", type=int, default=0)
+    e = sub.add_parser("env", help="env steps/s with the random policy; step latency at 0..10 blocks")
+    e.add_argument("--episodes", type=int, default=4, help="episodes per task")
+    e.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.what == "stability":
         bench_stability(args.samples, args.seed)
+    elif args.what == "env":
+        bench_env(args.episodes, args.seed)
     return 0
 
 

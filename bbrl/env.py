@@ -35,6 +35,8 @@ A reset picks the next task round-robin (or uniformly at random with
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -112,6 +114,8 @@ class AssemblyEnv(EnvBase):
         self.last_execution: Execution | None = None
         self._state_img = np.zeros((feature_spec.size, feature_spec.size), np.float32)
         self._cand_imgs = np.zeros((0, feature_spec.size, feature_spec.size), bool)
+        #: Seconds spent in the last step: feasible-set computation, rasterising, building tensors.
+        self.last_timing = {"feasible_s": 0.0, "render_s": 0.0, "observe_s": 0.0}
         if seed is not None:
             self.set_seed(seed)
 
@@ -214,7 +218,9 @@ class AssemblyEnv(EnvBase):
         return a.is_valid(self.physics) and a.stability(self.physics, margin=False).stable
 
     def _update_feasible(self) -> None:
+        t0 = time.perf_counter()
         fs = self.assembly.feasible(self.physics)
+        t1 = time.perf_counter()
         if len(fs) > self.k_max:
             raise ActionSetOverflow(
                 f"task {self.assembly.task.name} with {len(self.assembly)} blocks has {len(fs)} feasible "
@@ -222,6 +228,8 @@ class AssemblyEnv(EnvBase):
             )
         self.feasible = fs
         self._cand_imgs = features.rasterize(fs.candidates.polygon, self.feature_spec)
+        self.last_timing["feasible_s"] = t1 - t0
+        self.last_timing["render_s"] = time.perf_counter() - t1
 
     def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
         out = self._observation(outcome)
@@ -238,6 +246,7 @@ class AssemblyEnv(EnvBase):
         }
 
     def _observation(self, outcome: int) -> TensorDict:
+        t0 = time.perf_counter()
         d, k, b = self.feature_spec.size, self.k_max, self.block_capacity
         fs = self.feasible
         n_c = 0 if fs is None else len(fs)
@@ -257,7 +266,7 @@ class AssemblyEnv(EnvBase):
         blocks[:nb] = torch.from_numpy(block_params(self.assembly.blocks)[:b])
         reached = int(self.assembly.reached(self.physics.tol).sum())
         task = self.tasks[self.task_index]
-        return TensorDict(
+        out = TensorDict(
             {
                 "state": torch.from_numpy(self._state_img.copy()),
                 "task": torch.from_numpy(self._task_images[self.task_index]),
@@ -275,3 +284,5 @@ class AssemblyEnv(EnvBase):
             batch_size=self.batch_size,
             device=self.device,
         )
+        self.last_timing["observe_s"] = time.perf_counter() - t0
+        return out

@@ -101,13 +101,27 @@ def rasterize(polygons: NDArray[np.float64], spec: FeatureSpec = FeatureSpec()) 
     nx, nz = f.normal[..., 0], f.normal[..., 1]  # (k, v)
     off = np.einsum("kvd,kvd->kv", f.normal, f.start)
     dist = (
-        nx[:, :, None, None] * xc[:, None, None, :] + nz[:, :, None, None] * zc[:, None, :, None] - off[:, :, None, None]
+        nx[:, :, None, None] * xc[:, None, None, :]
+        + nz[:, :, None, None] * zc[:, None, :, None]
+        - off[:, :, None, None]
     )  # (k, v, rows, cols)
     inside = (dist <= 1e-9).all(1)  # (k, w, w)
     valid = (rows >= 0)[:, :, None] & (rows < d)[:, :, None] & (cols >= 0)[:, None, :] & (cols < d)[:, None, :]
     kk, ii, jj = np.nonzero(inside & valid)
     out[kk, rows[kk, ii], cols[kk, jj]] = True
     return out
+
+
+def rasterize_params(params: NDArray[np.floating], spec: FeatureSpec = FeatureSpec()) -> NDArray[np.bool_]:
+    """Images ``(k, d, d)`` of blocks given as rows ``(shape index, x, z, theta)`` (the env's ``candidate_params``)."""
+    params = np.asarray(params, np.float64).reshape(-1, 4)
+    polys = np.zeros((len(params), 4, 2))
+    for s, name in enumerate(geo.SHAPE_NAMES):
+        sel = params[:, 0] == s
+        if sel.any():
+            p = params[sel]
+            polys[sel] = geo.transform(geo.SHAPES[name].vertices, p[:, 1], p[:, 2], p[:, 3])
+    return rasterize(polys, spec)
 
 
 def state_image(polygons: NDArray[np.float64], spec: FeatureSpec = FeatureSpec()) -> NDArray[np.float32]:

@@ -65,6 +65,32 @@ def benchmark_figure(tasks: Sequence[Task], solutions: dict[str, list[Block]], o
     return out
 
 
+def training_statistics(metrics: Sequence[dict[str, float]], out: Path, title: str | None = None) -> Path:
+    """The paper's episode-statistics figure: solved tasks, mean return, mean blocks against episode."""
+    ep = [m["episode"] for m in metrics]
+    panels = [
+        ("train/solved_tasks", "solved tasks"),
+        ("train/mean_return", "average return"),
+        ("train/mean_blocks", "average blocks per task"),
+    ]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.0))
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        ax.plot(ep, [m[key] for m in metrics], "-o", ms=2.5, lw=1.2)
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    n_tasks = metrics[0].get("train/n_tasks")
+    if n_tasks:
+        axes[0].set_ylim(0, n_tasks + 0.5)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Render figures.")
     sub = ap.add_subparsers(dest="what", required=True)

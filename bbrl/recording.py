@@ -70,7 +70,9 @@ class EpisodeRecorder:
 
     def _log_static(self) -> None:
         rec, task = self._rec, self.task
-        space = np.array([[geo.X_MIN, geo.Z_MIN], [geo.X_MAX, geo.Z_MIN], [geo.X_MAX, geo.Z_MAX], [geo.X_MIN, geo.Z_MAX]])
+        space = np.array(
+            [[geo.X_MIN, geo.Z_MIN], [geo.X_MAX, geo.Z_MIN], [geo.X_MAX, geo.Z_MAX], [geo.X_MIN, geo.Z_MAX]]
+        )
         rec.log("scene/space", rr.LineStrips2D([_to_scene(_closed(space))], colors=[[120, 120, 120]]), static=True)
         rec.log("scene/targets", rr.Points2D(_to_scene(task.target_array), colors=[[196, 78, 82]], radii=6.0),
                 static=True)  # fmt: skip

@@ -169,7 +169,9 @@ def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | No
                         time.perf_counter() - t0, 1)  # fmt: skip
 
 
-def best_plan(task: Task, physics: Physics = Physics(), width: int = 128, start: Assembly | None = None) -> SearchResult:
+def best_plan(
+    task: Task, physics: Physics = Physics(), width: int = 128, start: Assembly | None = None
+) -> SearchResult:
     """The fewest-blocks plan (then the largest margin) of three searches.
 
     Beam search with and without the per-parent cap, and the greedy rollout on the shaped

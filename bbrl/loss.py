@@ -1,0 +1,131 @@
+"""``SuccessorFeatureLoss``: the regression of Algorithm 1 (paper §4.2), in TorchRL's ``LossModule`` pattern.
+
+For a transition ``(S, A, S', T)``::
+
+    A'  = argmax_{A' ∈ A(S')} ⟨Ψθ̄(S', A', T), ρ(T)⟩          (target network θ̄, feasible A' only)
+    Y   = φ(A) + γ Ψ_eval(S', A', T)     if S' is not terminal
+    Y   = φ(A)                           otherwise
+    L(θ) = mean over the batch and the image of (Y - Ψθ(S, A, T))²
+
+``Ψ_eval`` is the online network (``target_eval="online"``: Algorithm 1 as printed, the
+default) or the target network (``"target"``: the usual DQN choice). ``S'`` is terminal
+when the episode ended there (all targets reached, no feasible placement, a collapse, or
+the block budget — the horizon is finite, so there is no future beyond ``max_blocks``).
+
+The argmax over ``A(S')`` needs every candidate of ``S'`` through the target network, and
+the target only changes when :class:`torchrl.objectives.HardUpdate` copies the online
+weights; so :meth:`next_actions` is called once per stored next state per target period
+(the trainer caches its result, ``next_action_image``), not once per sampled batch.
+
+Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`` ξ(T),
+``next_state`` ψ(S'), ``next_action_image`` φ(A'), ``terminal``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictParams
+from torchrl.objectives import LossModule
+
+from bbrl.nets import SuccessorFeatures
+from bbrl.policy import q_values
+
+
+class _NetModule(TensorDictModule):
+    """Ψθ as a TensorDictModule (``state, action_image, task -> successor``), for convert_to_functional."""
+
+    def __init__(self, net: SuccessorFeatures) -> None:
+        super().__init__(net, in_keys=["state", "action_image", "task"], out_keys=["successor"])
+
+
+class SuccessorFeatureLoss(LossModule):
+    """Successor-feature regression with a target network; returns ``loss_sf`` (plus diagnostics)."""
+
+    @dataclass
+    class _AcceptedKeys:
+        """Batch keys the loss reads (remap with ``set_keys``)."""
+
+        state: str = "state"
+        action_image: str = "action_image"
+        task: str = "task"
+        next_state: str = "next_state"
+        next_action_image: str = "next_action_image"
+        terminal: str = "terminal"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    value_network: TensorDictModule
+    value_network_params: TensorDictParams
+    target_value_network_params: TensorDictParams
+
+    def __init__(self, net: SuccessorFeatures, gamma: float = 0.9, target_eval: str = "online") -> None:
+        super().__init__()
+        if target_eval not in ("online", "target"):
+            raise ValueError(f"target_eval must be 'online' or 'target', got {target_eval!r}")
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        self.gamma = float(gamma)
+        self.target_eval = target_eval
+        self.convert_to_functional(_NetModule(net), "value_network", create_target_params=True)
+
+    def _keys(self) -> _AcceptedKeys:
+        return self.tensor_keys
+
+    def _successor(self, params, state, action, task) -> torch.Tensor:
+        with params.to_module(self.value_network):
+            return self.value_network.module(state, action, task)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDict:
+        k = self._keys()
+        state, action, task = tensordict.get(k.state), tensordict.get(k.action_image), tensordict.get(k.task)
+        psi = self._successor(self.value_network_params, state, action, task)
+        with torch.no_grad():
+            params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
+            psi_next = self._successor(params.detach(), tensordict.get(k.next_state),
+                                       tensordict.get(k.next_action_image), task)  # fmt: skip
+            live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None]
+            target = action.float() + self.gamma * live * psi_next
+        loss = torch.nn.functional.mse_loss(psi, target)
+        return TensorDict(
+            {
+                "loss_sf": loss,
+                "td_error": (psi.detach() - target).pow(2).mean(),
+                "psi_mass": psi.detach().flatten(1).sum(1).mean(),
+            },
+            batch_size=[],
+        )
+
+    @torch.no_grad()
+    def next_actions(
+        self,
+        next_states: torch.Tensor,
+        tasks: torch.Tensor,
+        reward_fields: torch.Tensor,
+        candidates: list[torch.Tensor],
+        chunk: int = 256,
+    ) -> list[int]:
+        """``A' = argmax`` of the *target* network's Q over the feasible candidates of each ``S'``.
+
+        ``next_states`` ``(n, d, d)``, ``tasks`` ``(n, 2, d, d)``, ``reward_fields`` ``(n, d, d)``;
+        ``candidates[i]`` ``(k_i, d, d)`` holds only the feasible candidates of state ``i``
+        (``k_i >= 1``). All candidates go through the network together, ``chunk`` at a time.
+        Returns one index into ``candidates[i]`` per state.
+        """
+        sizes = [int(c.shape[0]) for c in candidates]
+        if not sizes:
+            return []
+        if min(sizes) == 0:
+            raise ValueError("next_actions needs at least one feasible candidate per state (a terminal S' has none)")
+        owner = torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes))
+        acts = torch.cat(candidates)
+        q = torch.empty(len(acts))
+        with self.target_value_network_params.to_module(self.value_network):
+            net = self.value_network.module
+            for lo in range(0, len(acts), chunk):
+                o = owner[lo : lo + chunk]
+                psi = net(next_states[o], acts[lo : lo + chunk], tasks[o])
+                q[lo : lo + chunk] = q_values(psi, reward_fields[o]).float().cpu()
+        return [int(torch.argmax(part)) for part in torch.split(q, sizes)]

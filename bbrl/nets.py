@@ -1,0 +1,104 @@
+"""The successor-feature network Ψθ(S, A, T): an image-to-image U-Net (paper §4.2).
+
+Input channels (``INPUT_CHANNELS``), each ``d × d``:
+
+0. ψ(S)  — the state image (sum of the placed blocks' images);
+1. φ(A)  — the candidate action's block image;
+2. ξ₀(T) — obstacles;
+3. ξ₁(T) — targets.
+
+Output: one ``d × d`` image, linear (no activation) — the discounted future occupancy
+``Ψ(S, A, T) = φ(A) + Σ_t γ^t φ(A_{t+1})``, so ``Q = ⟨Ψ, ρ(T)⟩``.
+
+Architecture (default widths ``(16, 32, 64)``, small enough for a 2-core CPU): per level
+two 3×3 convolutions with ReLU; 2×2 max-pooling between levels; 2×2 transposed
+convolutions back up with skip connections (concatenation); a final 1×1 convolution.
+Any number of levels ≥ 2 (``len(widths)``); ``d`` must be divisible by ``2^(levels-1)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+INPUT_CHANNELS = ("state", "action", "obstacles", "targets")
+
+
+def _double_conv(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, padding=1),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1),
+        nn.ReLU(inplace=True),
+    )
+
+
+class UNet(nn.Module):
+    """Ψθ: ``(N, 4, d, d) -> (N, d, d)``."""
+
+    def __init__(self, widths: Sequence[int] = (16, 32, 64), in_channels: int = len(INPUT_CHANNELS)) -> None:
+        super().__init__()
+        widths = [int(w) for w in widths]
+        if len(widths) < 2 or min(widths) <= 0:
+            raise ValueError(f"UNet widths must be at least two positive ints, got {widths}")
+        self.widths = tuple(widths)
+        self.down = nn.ModuleList()
+        c = in_channels
+        for w in widths:
+            self.down.append(_double_conv(c, w))
+            c = w
+        self.up = nn.ModuleList()
+        self.merge = nn.ModuleList()
+        for w_skip in reversed(widths[:-1]):
+            self.up.append(nn.ConvTranspose2d(c, w_skip, 2, stride=2))
+            self.merge.append(_double_conv(2 * w_skip, w_skip))
+            c = w_skip
+        self.head = nn.Conv2d(c, 1, 1)
+
+    @property
+    def factor(self) -> int:
+        return 2 ** (len(self.widths) - 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] % self.factor or x.shape[-2] % self.factor:
+            raise ValueError(f"image size {tuple(x.shape[-2:])} must be divisible by {self.factor}")
+        skips = []
+        for i, block in enumerate(self.down):
+            if i:
+                x = nn.functional.max_pool2d(x, 2)
+            x = block(x)
+            skips.append(x)
+        for up, merge, skip in zip(self.up, self.merge, reversed(skips[:-1]), strict=True):
+            x = merge(torch.cat([up(x), skip], 1))
+        return self.head(x).squeeze(1)
+
+
+def stack_inputs(state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    """Network input ``(N, 4, d, d)`` from ψ(S) ``(N, d, d)``, φ(A) ``(N, d, d)`` and ξ(T) ``(N, 2, d, d)``."""
+    return torch.cat([state.unsqueeze(1).float(), action.unsqueeze(1).float(), task.float()], 1)
+
+
+class SuccessorFeatures(nn.Module):
+    """Ψθ(S, A, T) on feature images, with optional bf16 autocast and channels-last memory on CPU.
+
+    ``forward(state, action, task)`` takes ``(N, d, d)``, ``(N, d, d)``, ``(N, 2, d, d)`` and
+    returns ``(N, d, d)`` in float32.
+    """
+
+    def __init__(self, widths: Sequence[int] = (16, 32, 64), bf16: bool = False) -> None:
+        super().__init__()
+        self.unet = UNet(widths)
+        self.bf16 = bool(bf16)
+        if self.bf16:
+            self.unet.to(memory_format=torch.channels_last)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+        x = stack_inputs(state, action, task)
+        device_type = x.device.type
+        if self.bf16:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
+            out = self.unet(x)
+        return out.float()

@@ -1,0 +1,129 @@
+"""The successor-feature policy: ``Q(S, A, T) = ⟨Ψθ(S, A, T), ρ(T)⟩`` over the feasible candidates (paper §4.2).
+
+:class:`SuccessorFeaturePolicy` is the ``TensorDictModule`` that the training rollouts,
+``bbrl.evaluate`` and the robot deploy loop all use unchanged. For each state it evaluates
+Ψθ for every feasible candidate in one batched call (chunked by ``chunk``), takes the
+greedy argmax over the mask (Algorithm 1, line "A ← argmax ...") and, with probability
+``epsilon``, a uniformly random feasible candidate instead.
+
+Exploration default: ``epsilon = 0``, as Algorithm 1 (greedy rollouts). The U-Net's
+initial Ψ already differs between candidates and changes with every update, so greedy
+rollouts explore; ``agent.epsilon_start/end`` adds ε-greedy decay for ablations.
+
+Outputs: ``action`` (the chosen index), ``greedy_action`` (the argmax, also when ε picked
+another), ``action_value`` (``(K,)``, ``finfo.min`` at masked slots — log
+``chosen_action_value``, never a mean of ``action_value``), ``chosen_action_value``, and
+with ``return_successor`` the chosen candidate's Ψ image ``successor`` (for recordings).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from bbrl.nets import SuccessorFeatures
+
+
+def successor_features(
+    net: SuccessorFeatures, state: torch.Tensor, task: torch.Tensor, actions: torch.Tensor, chunk: int = 256
+) -> torch.Tensor:
+    """Ψθ(S, A_k, T) for one state ``(d, d)``, its task ``(2, d, d)`` and candidates ``(k, d, d)``: ``(k, d, d)``."""
+    outs = []
+    for a in torch.split(actions, chunk):
+        n = a.shape[0]
+        outs.append(net(state.expand(n, *state.shape), a, task.expand(n, *task.shape)))
+    return torch.cat(outs) if outs else actions.new_zeros((0, *actions.shape[1:]), dtype=torch.float32)
+
+
+def q_values(psi: torch.Tensor, reward_field: torch.Tensor) -> torch.Tensor:
+    """Q = ⟨Ψ, ρ⟩ for Ψ ``(..., d, d)`` and ρ ``(d, d)``."""
+    return (psi * reward_field).flatten(-2).sum(-1)
+
+
+class SuccessorFeaturePolicy(TensorDictModuleBase):
+    """Greedy (optionally ε-greedy) policy on ``Q = ⟨Ψθ, ρ⟩`` over the feasible candidates."""
+
+    in_keys = ["state", "task", "reward_field", "candidates", "action_mask"]
+    out_keys = ["action", "greedy_action", "action_value", "chosen_action_value"]
+
+    def __init__(
+        self,
+        net: SuccessorFeatures,
+        epsilon: float = 0.0,
+        seed: int | None = None,
+        return_successor: bool = False,
+        chunk: int = 256,
+    ) -> None:
+        super().__init__()
+        self.net = net
+        self.epsilon = float(epsilon)
+        self.return_successor = return_successor
+        self.chunk = int(chunk)
+        self.rng = np.random.default_rng(seed)
+        self.n_candidates_evaluated = 0
+        self.inference_seconds = 0.0
+
+    def _row(self, td: TensorDictBase) -> None:
+        mask = td.get("action_mask")
+        valid = torch.nonzero(mask).reshape(-1)
+        if len(valid) == 0:
+            raise ValueError("no feasible placement in this state (action_mask is all False)")
+        device = next(self.net.parameters()).device
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            psi = successor_features(
+                self.net, td.get("state").to(device), td.get("task").to(device),
+                td.get("candidates")[valid].to(device), self.chunk,
+            )  # fmt: skip
+            q = q_values(psi, td.get("reward_field").to(device)).cpu()
+        self.inference_seconds += time.perf_counter() - t0
+        self.n_candidates_evaluated += len(valid)
+        best = int(torch.argmax(q))
+        greedy = int(valid[best])
+        chosen = greedy
+        if self.epsilon > 0 and self.rng.random() < self.epsilon:
+            chosen = int(valid[int(self.rng.integers(len(valid)))])
+        values = torch.full(mask.shape, torch.finfo(torch.float32).min)
+        values[valid] = q
+        td.set("action", torch.tensor(chosen, dtype=torch.int64))
+        td.set("greedy_action", torch.tensor(greedy, dtype=torch.int64))
+        td.set("action_value", values)
+        td.set("chosen_action_value", values[chosen].reshape(1))
+        if self.return_successor:
+            td.set("successor", psi[int((valid == chosen).nonzero()[0, 0])].cpu())
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if tensordict.batch_dims == 0:
+            self._row(tensordict)
+            return tensordict
+        flat = tensordict.reshape(-1)
+        rows = [flat[i].clone() for i in range(flat.shape[0])]
+        for r in rows:
+            self._row(r)
+        out = torch.stack(rows).reshape(tensordict.batch_size)
+        for key in ["action", "greedy_action", "action_value", "chosen_action_value"] + (
+            ["successor"] if self.return_successor else []
+        ):
+            tensordict.set(key, out.get(key))
+        return tensordict
+
+
+def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0) -> SuccessorFeaturePolicy:
+    """A greedy policy from a training checkpoint (a ``.pt`` file, or a run directory: its latest checkpoint)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "checkpoints" / "last.pt"
+    if not p.exists():
+        raise FileNotFoundError(f"no checkpoint at {p}")
+    ckpt = torch.load(p, map_location=device, weights_only=False)
+    if "net" not in ckpt or "net_config" not in ckpt:
+        raise ValueError(f"{p} is not a bbrl training checkpoint (keys: {sorted(ckpt)[:8]})")
+    net = SuccessorFeatures(**ckpt["net_config"]).to(device)
+    net.load_state_dict(ckpt["net"])
+    net.eval()
+    return SuccessorFeaturePolicy(net, epsilon=epsilon, return_successor=True)

@@ -1,0 +1,184 @@
+"""Replay of compact transitions, and the per-target-period cache of ``A'`` (Algorithm 1's target argmax).
+
+A stored transition holds what the loss needs and nothing it can rebuild cheaply:
+
+==================  =======================  ==========
+key                 dtype / shape            bytes
+==================  =======================  ==========
+state               uint8 (d, d)             4096
+action_image        bool (d, d)              4096
+next_state          uint8 (d, d)             4096
+next_params         float32 (K, 4)           2560
+next_n              int64 ()                 8
+task_index          int64 ()                 8
+terminal, reward    bool (), float32 ()      5
+==================  =======================  ==========
+
+(``d = 64``, ``K = k_max = 160``: 14.8 kB a transition.) The next state's candidate set is
+kept as placement parameters and rasterised only when ``A'`` must be recomputed, instead of
+``K`` images (655 kB as bool). Task images and reward fields are looked up by
+``task_index``. Outside the TorchRL buffer, ``next_action`` ``(capacity, d, d)`` bool and
+``cache_version`` ``(capacity,)`` hold ``φ(A')`` and the target-network version it was
+computed with (another 4 kB a slot).
+
+``A'`` is computed once per stored next state per target period: a new transition comes
+with the rollout's own greedy choice at ``S'`` — the rollout ran with the network that is
+the target until the next update, so that choice *is* the target argmax — and a sampled
+transition whose cache is stale is recomputed in one batched pass over all candidates of
+all stale next states in the batch (duplicates of the same ``S'`` share one computation).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+from bbrl.features import FeatureSpec, rasterize_params
+
+FIELDS = ("state", "action_image", "next_state", "next_params", "next_n", "task_index", "terminal", "reward")
+
+
+def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor]:
+    """Stored form of one episode's env transitions, and ``φ(A')`` of the rollout's greedy choices.
+
+    ``transitions[t]`` is the env tensordict of step ``t`` (root and ``next``), as kept by
+    :func:`bbrl.rollout.run_episode`; step ``t + 1``'s ``greedy_action`` is the greedy
+    choice at step ``t``'s next state. The last step's next state is terminal.
+    """
+    n = len(transitions)
+    td = torch.stack(transitions)
+    action = td["action"].reshape(n)
+    cands = td["candidates"]
+    rows = torch.arange(n)
+    out = TensorDict(
+        {
+            "state": td["state"].round().clamp(0, 255).to(torch.uint8),
+            "action_image": cands[rows, action],
+            "next_state": td["next", "state"].round().clamp(0, 255).to(torch.uint8),
+            "next_params": td["next", "candidate_params"].float(),
+            "next_n": td["next", "action_mask"].sum(-1).reshape(n),
+            "task_index": td["task_index"].reshape(n),
+            "terminal": td["next", "done"].reshape(n),
+            "reward": td["next", "reward"].reshape(n),
+        },
+        batch_size=[n],
+    )
+    greedy_next = torch.zeros((n, *cands.shape[-2:]), dtype=torch.bool)
+    if n > 1 and "greedy_action" in td.keys():
+        g = td["greedy_action"].reshape(n)[1:]
+        greedy_next[:-1] = cands[rows[1:], g]
+    return out, greedy_next
+
+
+def _key(state: torch.Tensor, params: torch.Tensor, n: int, task: int) -> bytes:
+    h = hashlib.blake2b(digest_size=16)
+    h.update(int(task).to_bytes(4, "little"))
+    h.update(state.numpy().tobytes())
+    h.update(params[:n].numpy().tobytes())
+    return h.digest()
+
+
+class TransitionReplay:
+    """Uniform replay of compact transitions with the ``A'`` cache (see the module docstring)."""
+
+    def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0) -> None:
+        self.capacity = int(capacity)
+        self.spec = spec
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.buffer = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(self.capacity), batch_size=int(batch_size), generator=self.generator
+        )
+        d = spec.size
+        self.next_action = torch.zeros((self.capacity, d, d), dtype=torch.bool)
+        self.cache_version = torch.full((self.capacity,), -1, dtype=torch.int64)
+        self.recomputed = 0  # how many A' were recomputed (statistics)
+        self.candidates_evaluated = 0
+
+    def __len__(self) -> int:
+        return len(self.buffer)
+
+    def add_episode(self, transitions: list[TensorDictBase], version: int) -> torch.Tensor:
+        """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``."""
+        if not transitions:
+            return torch.zeros(0, dtype=torch.int64)
+        data, greedy_next = compact(transitions)
+        idx = self.buffer.extend(data)
+        self.next_action[idx] = greedy_next
+        # The last transition's S' has no rollout choice: fine when terminal, else recompute later.
+        known = torch.ones(len(idx), dtype=torch.bool)
+        known[-1] = bool(data["terminal"][-1])
+        self.cache_version[idx] = torch.where(known, version, -1)
+        return idx
+
+    def sample(self) -> TensorDictBase:
+        return self.buffer.sample()
+
+    def refresh(self, batch: TensorDictBase, loss, version: int, task_images: torch.Tensor,
+                reward_fields: torch.Tensor, chunk: int = 256) -> int:  # fmt: skip
+        """Recompute ``A'`` with the target network for the batch's stale, non-terminal samples.
+
+        Returns how many distinct next states were recomputed.
+        """
+        index = batch["index"]
+        stale = (self.cache_version[index] != version) & ~batch["terminal"]
+        if not bool(stale.any()):
+            return 0
+        todo: dict[bytes, list[int]] = {}
+        for i in torch.nonzero(stale).reshape(-1).tolist():
+            k = _key(
+                batch["next_state"][i], batch["next_params"][i], int(batch["next_n"][i]), int(batch["task_index"][i])
+            )
+            todo.setdefault(k, []).append(i)
+        firsts = [rows[0] for rows in todo.values()]
+        cand_imgs = []
+        for i in firsts:
+            n = int(batch["next_n"][i])
+            cand_imgs.append(torch.from_numpy(rasterize_params(batch["next_params"][i][:n].numpy(), self.spec)))
+        sel = torch.tensor(firsts)
+        t_idx = batch["task_index"][sel]
+        choice = loss.next_actions(batch["next_state"][sel].float(), task_images[t_idx], reward_fields[t_idx],
+                                   cand_imgs, chunk)  # fmt: skip
+        self.candidates_evaluated += sum(len(c) for c in cand_imgs)
+        for rows, imgs, a in zip(todo.values(), cand_imgs, choice, strict=True):
+            slots = index[torch.tensor(rows)]
+            self.next_action[slots] = imgs[a]
+            self.cache_version[slots] = version
+        self.recomputed += len(firsts)
+        return len(firsts)
+
+    def loss_batch(self, batch: TensorDictBase, task_images: torch.Tensor) -> TensorDict:
+        """The tensordict :class:`bbrl.loss.SuccessorFeatureLoss` reads (images as float)."""
+        index = batch["index"]
+        return TensorDict(
+            {
+                "state": batch["state"].float(),
+                "action_image": batch["action_image"],
+                "task": task_images[batch["task_index"]],
+                "next_state": batch["next_state"].float(),
+                "next_action_image": self.next_action[index],
+                "terminal": batch["terminal"],
+            },
+            batch_size=batch.batch_size,
+        )
+
+    def state_dict(self) -> dict:
+        return {
+            "buffer": self.buffer.state_dict(),
+            "next_action": self.next_action[: len(self)].clone(),
+            "cache_version": self.cache_version.clone(),
+            "generator": self.generator.get_state(),
+            "recomputed": self.recomputed,
+            "candidates_evaluated": self.candidates_evaluated,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.buffer.load_state_dict(state["buffer"])
+        n = len(state["next_action"])
+        self.next_action[:n] = state["next_action"]
+        self.cache_version.copy_(state["cache_version"])
+        self.generator.set_state(state["generator"])
+        self.recomputed = int(state["recomputed"])
+        self.candidates_evaluated = int(state["candidates_evaluated"])

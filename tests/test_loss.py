@@ -1,0 +1,126 @@
+"""SuccessorFeatureLoss: targets by hand, terminal transitions, target network, masked next candidates."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+from torchrl.objectives import HardUpdate
+
+from bbrl.features import FeatureSpec
+from bbrl.loss import SuccessorFeatureLoss
+from bbrl.replay import TransitionReplay
+
+
+class ScaledAction(nn.Module):
+    """Ψ(S, A, T) = scale · φ(A): a network whose output is known by hand."""
+
+    def __init__(self, scale=1.0):
+        super().__init__()
+        self.scale = nn.Parameter(torch.tensor(float(scale)))
+
+    def forward(self, state, action, task):
+        return self.scale * action.float()
+
+
+def images(*pixels, d=4):
+    out = torch.zeros((len(pixels), d, d), dtype=torch.bool)
+    for k, (i, j) in enumerate(pixels):
+        out[k, i, j] = True
+    return out
+
+
+def batch(terminal):
+    n = len(terminal)
+    return TensorDict(
+        {
+            "state": torch.zeros(n, 4, 4),
+            "action_image": images(*[(0, k) for k in range(n)]),
+            "task": torch.zeros(n, 2, 4, 4),
+            "next_state": torch.zeros(n, 4, 4),
+            "next_action_image": images(*[(1, k) for k in range(n)]),
+            "terminal": torch.tensor(terminal),
+        },
+        batch_size=[n],
+    )
+
+
+def test_target_is_action_image_plus_discounted_successor_of_the_next_action():
+    gamma, scale = 0.9, 0.5
+    loss = SuccessorFeatureLoss(ScaledAction(scale), gamma=gamma)
+    out = loss(batch([False]))
+    # psi = 0.5 at pixel (0,0); Y = 1 at (0,0) + 0.9 * 0.5 at (1,0): error image has (0.5)^2 + (0.45)^2 over 16 px
+    expected = ((1 - scale) ** 2 + (gamma * scale) ** 2) / 16
+    assert float(out["loss_sf"]) == pytest.approx(expected)
+
+
+def test_terminal_transitions_regress_onto_the_action_image_alone():
+    loss = SuccessorFeatureLoss(ScaledAction(1.0), gamma=0.9)
+    assert float(loss(batch([True, True]))["loss_sf"]) == pytest.approx(0.0)
+    mixed = float(loss(batch([True, False]))["loss_sf"])
+    assert mixed == pytest.approx((0.9**2) / 16 / 2)  # only the live transition contributes
+
+
+def test_target_eval_chooses_which_network_evaluates_the_next_successor():
+    online = SuccessorFeatureLoss(ScaledAction(1.0), gamma=1.0, target_eval="online")
+    target = SuccessorFeatureLoss(ScaledAction(1.0), gamma=1.0, target_eval="target")
+    for lm in (online, target):
+        HardUpdate(lm, value_network_update_interval=1)
+        with torch.no_grad():
+            lm.target_value_network_params["module", "scale"].fill_(3.0)
+    # online: psi(S',A') = 1 -> error 1 px of 1; target: psi(S',A') = 3 -> error 1 px of 9
+    assert float(online(batch([False]))["loss_sf"]) == pytest.approx(1 / 16)
+    assert float(target(batch([False]))["loss_sf"]) == pytest.approx(9 / 16)
+
+
+def test_next_actions_take_the_argmax_of_the_target_networks_q():
+    loss = SuccessorFeatureLoss(ScaledAction(1.0))
+    field = torch.zeros(1, 4, 4)
+    field[0, 2, 3] = 5.0
+    cands = images((0, 0), (2, 3), (1, 1))
+    assert loss.next_actions(torch.zeros(1, 4, 4), torch.zeros(1, 2, 4, 4), field, [cands]) == [1]
+    # a negative target network makes the rewarded candidate the worst
+    with torch.no_grad():
+        loss.target_value_network_params["module", "scale"].fill_(-1.0)
+    assert loss.next_actions(torch.zeros(1, 4, 4), torch.zeros(1, 2, 4, 4), field, [cands]) == [0]  # first of the ties
+
+
+def test_refresh_never_offers_masked_candidates_to_the_argmax():
+    spec = FeatureSpec()
+    replay = TransitionReplay(capacity=4, batch_size=1, spec=spec)
+    params = torch.zeros(160, 4)
+    params[:2] = torch.tensor([[0, -3.0, 0.5, 0.0], [0, 3.0, 0.5, 0.0]])
+    params[2:] = torch.tensor([0, 0.0, 0.5, 0.0])  # padding that would be the best choice if evaluated
+    data = TensorDict(
+        {
+            "state": torch.zeros(1, 64, 64, dtype=torch.uint8),
+            "action_image": torch.zeros(1, 64, 64, dtype=torch.bool),
+            "next_state": torch.zeros(1, 64, 64, dtype=torch.uint8),
+            "next_params": params[None],
+            "next_n": torch.tensor([2]),
+            "task_index": torch.tensor([0]),
+            "terminal": torch.tensor([False]),
+            "reward": torch.zeros(1),
+        },
+        batch_size=[1],
+    )
+    replay.buffer.extend(data)
+    seen = []
+
+    class Spy:
+        def next_actions(self, states, tasks, fields, candidates, chunk):
+            seen.extend(candidates)
+            return [0 for _ in candidates]
+
+    sample = replay.sample()
+    assert replay.refresh(sample, Spy(), version=1, task_images=torch.zeros(1, 2, 64, 64),
+                          reward_fields=torch.zeros(1, 64, 64)) == 1  # fmt: skip
+    assert len(seen) == 1 and seen[0].shape[0] == 2
+    assert replay.cache_version[0] == 1
+    assert replay.refresh(replay.sample(), Spy(), 1, torch.zeros(1, 2, 64, 64), torch.zeros(1, 64, 64)) == 0
+
+
+def test_invalid_loss_parameters_are_rejected():
+    with pytest.raises(ValueError, match="target_eval"):
+        SuccessorFeatureLoss(ScaledAction(), target_eval="double")
+    with pytest.raises(ValueError, match="gamma"):
+        SuccessorFeatureLoss(ScaledAction(), gamma=1.5)

@@ -1,0 +1,82 @@
+"""Training (Algorithm 1) on the smoke profile: outputs, determinism, and resume after a stop."""
+
+import csv
+import json
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from bbrl.config import CONF_DIR, register
+from bbrl.train import epsilon_at, train
+
+register()
+
+
+def smoke_cfg(*overrides):
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=["debug=smoke", *overrides])
+
+
+def learning_columns(run_dir):
+    """metrics.csv without the timing columns (wall-clock differs between runs)."""
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("smoke")
+    summary = train(smoke_cfg(), run_dir)
+    return run_dir, summary
+
+
+def test_smoke_run_leaves_metrics_records_checkpoint_and_figures(smoke_run):
+    run_dir, summary = smoke_run
+    for name in ["metrics.csv", "records.csv", "meta.json", "config_resolved.yaml", "summary.json",
+                 "statistics.png", "eval.json", "checkpoints/last.pt"]:  # fmt: skip
+        assert (run_dir / name).exists(), name
+    rows = learning_columns(run_dir)
+    assert [r["episode"] for r in rows] == ["1", "2"]
+    for key in ["train/solved_tasks", "train/mean_return", "train/mean_blocks", "loss/sf"]:
+        assert key in rows[0]
+    with open(run_dir / "metrics.csv") as f:
+        assert {"perf/episode_s", "perf/env_steps_per_s"} <= set(next(csv.DictReader(f)))
+    with open(run_dir / "records.csv") as f:
+        records = list(csv.DictReader(f))
+    assert len(records) == 2 * 2 and {r["task"] for r in records} == {"t01_column", "t13_keystone"}
+    meta = json.loads((run_dir / "meta.json").read_text())
+    assert meta["seed"] == 0 and "torch" in meta["packages"] and "dirty" in meta["git"]
+    assert set(summary) >= {"solved_at", "best", "best_episode", "wall_clock_s"}
+    assert len(list((run_dir / "recordings").glob("*.rrd"))) == 2
+    assert (run_dir / "logs").exists()
+
+
+def test_same_seed_and_config_give_the_same_metrics(smoke_run, tmp_path):
+    run_dir, _ = smoke_run
+    train(smoke_cfg(), tmp_path)
+    assert learning_columns(tmp_path) == learning_columns(run_dir)
+
+
+def test_a_stopped_run_resumes_to_the_metrics_of_an_uninterrupted_one(smoke_run, tmp_path):
+    run_dir, _ = smoke_run
+    out = train(smoke_cfg("stop_after_episode=1"), tmp_path)
+    assert out["stopped_after"] == 1
+    assert len(learning_columns(tmp_path)) == 1
+    train(smoke_cfg(f"resume={tmp_path}"), tmp_path)
+    assert learning_columns(tmp_path) == learning_columns(run_dir)
+    with open(tmp_path / "records.csv") as f:
+        assert len(list(csv.DictReader(f))) == 4
+
+
+def test_epsilon_decays_linearly_then_stays():
+    assert epsilon_at(0, 0.5, 0.05, 10) == 0.5
+    assert epsilon_at(5, 0.5, 0.05, 10) == pytest.approx(0.275)
+    assert epsilon_at(20, 0.5, 0.05, 10) == pytest.approx(0.05)
+
+
+def test_config_typos_and_wrong_types_fail_at_start_up():
+    with pytest.raises(Exception, match="gama"):
+        smoke_cfg("agent.gama=0.8")
+    with pytest.raises(Exception, match="lr"):
+        smoke_cfg("agent.lr=fast")
