@@ -79,8 +79,8 @@ class EpisodeRecorder:
         if task.obstacles:
             strips = [_to_scene(_closed(p)) for p in task.obstacle_polygons]
             rec.log("scene/obstacles", rr.LineStrips2D(strips, colors=[[85, 85, 85]], radii=2.0), static=True)
-        rec.log("log", rr.TextLog(f"task {task.name}: {len(task.targets)} target(s), {len(task.obstacles)} obstacle(s)"),
-                static=True)  # fmt: skip
+        text = f"task {task.name}: {len(task.targets)} target(s), {len(task.obstacles)} obstacle(s)"
+        rec.log("log", rr.TextLog(text), static=True)
 
     def log_step(
         self,

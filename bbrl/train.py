@@ -210,7 +210,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                     "return": round(r.ret, 6), "outcome": r.outcome} for r in results]  # fmt: skip
         tracker.log_episode(row, records)
         log.info(
-            "episode %3d/%d  solved %2d/%d  return %7.3f  blocks %4.1f  loss %.4g  eps %.2f  %.1fs (rollout %.1f, update %.1f, targets %.1f)",
+            "episode %3d/%d  solved %2d/%d  return %7.3f  blocks %4.1f  loss %.4g  eps %.2f  "
+            "%.1fs (rollout %.1f, update %.1f, targets %.1f)",
             episode, int(a.episodes), s["solved"], len(tasks), s["mean_return"], s["mean_blocks"], row["loss/sf"],
             policy.epsilon, t_episode, t_rollout, t_update, t_select,
         )  # fmt: skip

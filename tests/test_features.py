@@ -26,10 +26,9 @@ def test_unit_square_on_the_floor_covers_the_hand_computed_pixels():
 
 def test_rasterisation_matches_shapely_pixel_centre_containment():
     rng = np.random.default_rng(0)
-    polys = np.stack(
-        [Block(rng.choice(["square", "trapezoid"]), Pose(rng.uniform(-5, 5), rng.uniform(0, 10), rng.uniform(0, 360))).polygon
-         for _ in range(100)]
-    )  # fmt: skip
+    shapes = rng.choice(["square", "trapezoid"], size=100)
+    poses = rng.uniform([-5, 0, 0], [5, 10, 360], size=(100, 3))
+    polys = np.stack([Block(s, Pose(*p)).polygon for s, p in zip(shapes, poses, strict=True)])
     img = rasterize(polys)
     xc, zc = SPEC.centres
     pts = shapely.points(*np.meshgrid(xc, zc))
