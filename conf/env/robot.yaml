@@ -1,0 +1,24 @@
+# env=robot: the robot backend; pick the cell with robot=sim|dry_run|rws
+name: robot
+backend:
+  _target_: robot.backend.RobotBackend
+  driver: ${robot.driver}
+  camera: ${robot.camera}
+  perception: ${oc.select:robot.perception,null}   # null: the camera's marker layout, default settings
+  safety:
+    _target_: robot.safety.Safety
+    approach_height: 1.0     # block units: straight approach path to the target
+    max_approach_z: 12.0
+    clearance_tol: 0.05
+    move_threshold: 0.15     # a placed block that moved more than this: collapse
+    turn_threshold_deg: 10.0
+    tol: ${env.physics.tol}
+    angle_tol_deg: ${env.physics.angle_tol_deg}
+    mu: ${oc.select:env.physics.mu,0.8}
+  frames_dir: null           # e.g. ${hydra:runtime.output_dir}/frames
+  max_pick_retries: 2
+  first_marker_id: 0
+  keep_frame: true
+physics:
+  tol: 0.03          # observed states are noisy: contact tolerance in block units
+  angle_tol_deg: 3.0

@@ -1,0 +1,27 @@
+# robot=sim: a simulated cell. SimDriver lands blocks with seeded placement noise in a
+# ground-truth world that can collapse; SyntheticCamera renders that world with ArUco markers.
+driver:
+  _target_: robot.drivers.SimDriver
+  noise_xz: 0.01           # block units (std): paper Table 1 reports mean offsets 0.01-0.04
+  noise_theta_deg: 0.5
+  bias_xz: [0.0, 0.0]      # constant offset, e.g. a TCP calibration error
+  bias_theta_deg: 0.0
+  pick_failure_prob: 0.0
+  seed: ${oc.select:seed,0}   # the run's seed when there is one
+  settle: true
+  collapse: true
+  tol: 0.03                # contact tolerance of the true world's stability check
+  angle_tol_deg: 3.0
+camera:
+  _target_: robot.cameras.SyntheticCamera
+  width: 1280
+  height: 960
+  focal_px: 1400.0
+  position: [1.0, -20.0, 6.0]   # task frame, block units: 20 blocks in front of the faces
+  look_at: [0.0, 0.0, 4.5]
+  roll_deg: 1.0
+  blur_sigma_px: 0.8
+  noise_sigma: 3.0
+  miss_prob: 0.0
+  marker_size: 0.6
+  seed: 1

@@ -1,0 +1,229 @@
+"""Safety: checks before every robot command, and collapse detection after every placement (paper §5.2).
+
+Before a command :class:`Safety` checks, in the task frame (block units):
+
+* the block's polygon lies inside the workspace limits (default: the construction space);
+* the pose is finite and the shape known; the marker id is a block id not used yet;
+* the approach: the block travels in a straight line from an approach point
+  ``approach_height`` away to its target. The swept region (the hull of the block at both
+  ends) must not penetrate any observed block by more than ``clearance_tol``;
+  :meth:`Safety.plan_approach` tries the directions ``approach_angles_deg`` (0 = straight
+  down, positive = coming from the +x side) and returns the first clear one, or raises —
+  the collision that made the paper's task 4 fail. The approach point must stay below
+  ``max_approach_z``.
+
+After a placement :func:`Safety.detect_collapse` compares the observed assembly with
+the previous observation: a block that moved more than ``move_threshold`` (or turned
+more than ``turn_threshold_deg``), a new block observed that far from its commanded
+pose (it fell off), or an observed structure that is not stable by
+:func:`bbrl.stability.check` with the tolerant contact model, is a collapse; the
+environment ends the episode on it. Dry-run is the default of every live driver:
+:class:`robot.rws.RwsDriver` refuses to move without ``live=True``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from bbrl import geometry as geo
+from bbrl import stability
+from bbrl.geometry import Block, Pose
+from robot.markers import FIRST_REFERENCE_ID, is_block_id
+
+
+class SafetyError(RuntimeError):
+    """A command that must not be sent to the robot; the message says what is wrong."""
+
+
+def angle_difference(a: float, b: float, period: float = 360.0) -> float:
+    """Signed smallest difference ``a - b`` of two angles modulo ``period`` (degrees), in ``[-period/2, period/2)``."""
+    return (a - b + period / 2.0) % period - period / 2.0
+
+
+@dataclass(frozen=True)
+class CollapseReport:
+    """Whether the structure collapsed after a placement, and why."""
+
+    collapsed: bool
+    moved: dict[int, float] = field(default_factory=dict)  # marker id → displacement (block units) over threshold
+    stable: bool | None = None  # tolerant RBE stability of the observed structure (None: not checked)
+    status: str = ""  # stability status, or "invalid: …" for an impossible observation
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Safety:
+    """Workspace limits, approach checks and collapse detection (all lengths in block units).
+
+    Args:
+        x_limits, z_limits: where a block's vertices may be (default: the construction space).
+        approach_height: length of the straight approach path to the target.
+        approach_angles_deg: approach directions tried in order, degrees from vertical (+: from +x).
+        max_approach_z: the highest allowed approach point.
+        clearance_tol: penetration of the approach path into observed blocks that is tolerated
+            (observed poses are noisy and placements are flush with neighbours).
+        move_threshold: a previously placed block that moved more than this is a collapse.
+        turn_threshold_deg: one that turned more than this is a collapse.
+        tol, angle_tol_deg, mu: the tolerant stability check of the observed structure.
+        check_stability: run that check (off: only moved blocks count).
+    """
+
+    x_limits: tuple[float, float] = (geo.X_MIN, geo.X_MAX)
+    z_limits: tuple[float, float] = (geo.Z_MIN, geo.Z_MAX)
+    approach_height: float = 1.0
+    approach_angles_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
+    max_approach_z: float = 12.0
+    clearance_tol: float = 0.05
+    move_threshold: float = 0.15
+    turn_threshold_deg: float = 10.0
+    tol: float = 0.03
+    angle_tol_deg: float = 3.0
+    mu: float = stability.DEFAULT_MU
+    check_stability: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "x_limits", tuple(float(v) for v in self.x_limits))
+        object.__setattr__(self, "z_limits", tuple(float(v) for v in self.z_limits))
+        object.__setattr__(self, "approach_angles_deg", tuple(float(v) for v in self.approach_angles_deg))
+        if not self.approach_angles_deg or any(abs(a) >= 90.0 for a in self.approach_angles_deg):
+            raise ValueError(f"approach_angles_deg must be angles in (-90, 90), got {self.approach_angles_deg}")
+        if len(self.x_limits) != 2 or self.x_limits[0] >= self.x_limits[1]:
+            raise ValueError(f"x_limits must be (min, max) with min < max, got {self.x_limits}")
+        if len(self.z_limits) != 2 or self.z_limits[0] >= self.z_limits[1]:
+            raise ValueError(f"z_limits must be (min, max) with min < max, got {self.z_limits}")
+        if not self.approach_height > 0:
+            raise ValueError(f"approach_height must be positive, got {self.approach_height}")
+        if not self.move_threshold > 0:
+            raise ValueError(f"move_threshold must be positive, got {self.move_threshold}")
+
+    # --- before a command ---------------------------------------------------------------
+
+    def check_pick(self, shape: str, marker_id: int, used_ids: Sequence[int] = ()) -> None:
+        """Reject an unknown shape, a marker id that is not a block id, or one already in the structure."""
+        if shape not in geo.SHAPES:
+            raise SafetyError(f"pick: unknown shape {shape!r}; known shapes: {', '.join(geo.SHAPE_NAMES)}")
+        if not is_block_id(marker_id):
+            raise SafetyError(f"pick: marker id {marker_id} is not a block id (0..{FIRST_REFERENCE_ID - 1})")
+        if marker_id in used_ids:
+            raise SafetyError(f"pick: marker id {marker_id} is already on a placed block")
+
+    def check_pose(self, shape: str, pose: Pose) -> None:
+        """Reject a non-finite pose or a block that leaves the workspace limits."""
+        if not all(math.isfinite(v) for v in (pose.x, pose.z, pose.theta)):
+            raise SafetyError(f"place: pose ({pose.x}, {pose.z}, {pose.theta}) is not finite")
+        poly = Block(shape, pose).polygon
+        (x0, x1), (z0, z1) = self.x_limits, self.z_limits
+        lo, hi = poly.min(0), poly.max(0)
+        tol = self.tol
+        if lo[0] < x0 - tol or hi[0] > x1 + tol or lo[1] < z0 - tol or hi[1] > z1 + tol:
+            raise SafetyError(
+                f"place: the {shape} at ({pose.x:.3f}, {pose.z:.3f}, {pose.theta:.1f}°) spans "
+                f"x [{lo[0]:.3f}, {hi[0]:.3f}], z [{lo[1]:.3f}, {hi[1]:.3f}], outside the workspace "
+                f"x [{x0:g}, {x1:g}], z [{z0:g}, {z1:g}]"
+            )
+        top = hi[1] + self.approach_height
+        if top > self.max_approach_z:
+            raise SafetyError(
+                f"place: approach point {top:.3f} (block top + approach_height {self.approach_height:g}) "
+                f"is above max_approach_z {self.max_approach_z:g}"
+            )
+
+    def approach_offset(self, angle_deg: float) -> tuple[float, float]:
+        """The offset ``(dx, dz)`` from a target to its approach point for a direction (degrees from vertical)."""
+        a = math.radians(angle_deg)
+        return (self.approach_height * math.sin(a), self.approach_height * math.cos(a))
+
+    def plan_approach(self, shape: str, pose: Pose, placed: Sequence[Block]) -> tuple[float, float]:
+        """The first approach offset ``(dx, dz)`` whose straight path to ``pose`` clears every observed block.
+
+        Raises :class:`SafetyError` naming, for each direction tried, the block in the way.
+        """
+        poly = Block(shape, pose).polygon
+        blocked = []
+        for angle in self.approach_angles_deg:
+            offset = self.approach_offset(angle)
+            hit = self._obstruction(poly, np.asarray(offset), placed)
+            if hit is None:
+                return offset
+            k, depth = hit
+            blocked.append(
+                f"{angle:+g}°: block {k} ({placed[k].shape} at ({placed[k].pose.x:.3f}, "
+                f"{placed[k].pose.z:.3f})) by {depth:.3f}"
+            )
+        raise SafetyError(
+            f"place: no clear approach to the {shape} at ({pose.x:.3f}, {pose.z:.3f}, {pose.theta:.1f}°) over "
+            f"{self.approach_height:g} (clearance_tol {self.clearance_tol:g}); in the way: " + "; ".join(blocked)
+        )
+
+    def _obstruction(self, poly: np.ndarray, offset: np.ndarray, placed: Sequence[Block]) -> tuple[int, float] | None:
+        """The first placed block the swept path penetrates by more than ``clearance_tol`` (index, depth)."""
+        if not placed:
+            return None
+        swept = np.concatenate([poly, poly + offset])
+        hull = swept[ConvexHull(swept).vertices]  # counter-clockwise
+        sep = geo.separation(hull[None], np.stack([b.polygon for b in placed]))[0]
+        worst = int(np.argmin(sep))
+        return (worst, float(-sep[worst])) if sep[worst] < -self.clearance_tol else None
+
+    def check_command(
+        self, command: Block, marker_id: int, placed: Sequence[Block], used_ids: Sequence[int]
+    ) -> tuple[float, float]:
+        """All checks before one placement (pick, pose, approach); returns the approach offset ``(dx, dz)``."""
+        self.check_pick(command.shape, marker_id, used_ids)
+        self.check_pose(command.shape, command.pose)
+        return self.plan_approach(command.shape, command.pose, placed)
+
+    # --- after a placement ---------------------------------------------------------------
+
+    def observed_stability(self, blocks: Sequence[Block]) -> tuple[bool, str]:
+        """Tolerant RBE stability of observed blocks; an invalid observation (overlap, below floor) is not stable."""
+        if not blocks:
+            return True, stability.STABLE
+        try:
+            result = stability.check(
+                [b.polygon for b in blocks], self.mu, tol=self.tol, angle_tol_deg=self.angle_tol_deg, margin=False
+            )
+        except stability.InvalidAssemblyError as exc:
+            return False, f"invalid: {exc}"
+        return result.stable, result.status
+
+    def detect_collapse(
+        self,
+        previous: Mapping[int, Block],
+        observed: Mapping[int, Block],
+        missed: Sequence[int] = (),
+        commanded: Mapping[int, Block] | None = None,
+    ) -> CollapseReport:
+        """Compare the observation after a placement with the one before.
+
+        ``previous`` holds each placed block's last observed pose by marker id; ``observed``
+        every block of the structure now (the new one included; a block in ``missed`` keeps
+        its previous pose and cannot count as moved); ``commanded`` the new block(s) by id,
+        compared with where they were observed.
+        """
+        moved: dict[int, float] = {}
+        for marker_id, before in {**previous, **(commanded or {})}.items():
+            now = observed.get(marker_id)
+            if now is None or marker_id in missed:
+                continue
+            dist = float(math.hypot(now.pose.x - before.pose.x, now.pose.z - before.pose.z))
+            period = geo.SHAPES[before.shape].symmetry_deg
+            turn = abs(angle_difference(now.pose.theta, before.pose.theta, period))
+            if dist > self.move_threshold or turn > self.turn_threshold_deg:
+                moved[marker_id] = dist
+        stable, status = self.observed_stability(list(observed.values())) if self.check_stability else (None, "")
+        reasons = []
+        if moved:
+            reasons.append(
+                "moved: "
+                + ", ".join(f"block {i} by {d:.3f}" for i, d in moved.items())
+                + f" (> {self.move_threshold:g})"
+            )
+        if stable is False:
+            reasons.append(f"observed structure not stable ({status})")
+        return CollapseReport(bool(reasons), moved, stable, status, "; ".join(reasons))

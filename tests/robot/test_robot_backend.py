@@ -1,0 +1,181 @@
+import re
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from bbrl.assembly import Assembly, Physics
+from bbrl.backend import ABORTED, PLACED, Backend
+from bbrl.geometry import Block, Pose
+from bbrl.search import load_known_solutions
+from bbrl.tasks import task_by_name
+from robot.backend import RobotBackend
+from robot.cameras import SyntheticCamera
+from robot.drivers import DryRunDriver, PickError, SimDriver
+
+ROOT = Path(__file__).resolve().parents[2]
+TOL = Physics(tol=0.03, angle_tol_deg=3.0)
+
+
+def _run(backend, task, commands):
+    blocks = backend.reset(task)
+    executions = []
+    for c in commands:
+        ex = backend.execute(task, blocks, c)
+        executions.append(ex)
+        blocks = ex.blocks
+    return executions
+
+
+def _truth(driver: SimDriver, backend: RobotBackend) -> list[Block]:
+    return [driver.true_block(i) for i in backend.marker_ids]
+
+
+def test_end_to_end_t01_observed_assembly_matches_the_truth_and_stands(tmp_path):
+    task = task_by_name("t01")
+    driver = SimDriver(noise_xz=0.01, noise_theta_deg=0.5, seed=0)
+    backend = RobotBackend(driver, SyntheticCamera(seed=1), frames_dir=tmp_path / "frames")
+    assert isinstance(backend, Backend)
+    commands = load_known_solutions()["t01_column"]
+    executions = _run(backend, task, commands)
+    assert [ex.status for ex in executions] == [PLACED, PLACED]
+    observed = executions[-1].blocks
+    for seen, true in zip(observed, _truth(driver, backend), strict=True):
+        assert seen.shape == true.shape
+        assert np.hypot(seen.pose.x - true.pose.x, seen.pose.z - true.pose.z) < 0.01
+        assert abs(seen.pose.theta - true.pose.theta) < 1.0  # unwrapped to the commanded turn, not (-180, 180]
+    assert Assembly(task, observed).stability(TOL).stable
+    for ex, command in zip(executions, commands, strict=True):
+        info = ex.info
+        assert ex.executed == ex.blocks[-1]
+        assert not info["collapse"] and info["missed"] == [] and info["moved"] == []
+        true = driver.true_block(info["marker_id"])
+        assert info["offset"] == pytest.approx(
+            np.hypot(true.pose.x - command.pose.x, true.pose.z - command.pose.z), abs=0.01
+        )
+        assert set(info["timings"]) >= {"safety", "pick", "place", "retreat", "capture", "detect", "reconcile", "total"}
+        assert info["frame"].shape == (960, 1280, 3)
+        assert cv2.imread(info["frame_path"]).shape == (960, 1280, 3)
+        assert info["reprojection_error_px"] < 1.0 and info["residuals"][info["marker_id"]] < 0.01
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [
+        "episode0000_step00.png",
+        "episode0000_step01.png",
+    ]
+
+
+def test_pick_failures_are_retried_then_the_step_goes_on():
+    class FlakyDriver(SimDriver):
+        failures = 2
+
+        def pick(self, shape, marker_id):
+            if self.failures:
+                self.failures -= 1
+                raise PickError("no vacuum")
+            super().pick(shape, marker_id)
+
+    task = task_by_name("t01")
+    driver = FlakyDriver(seed=0)
+    ex = _run(RobotBackend(driver, SyntheticCamera(seed=1), max_pick_retries=2), task, [Block("square", Pose(0, 0.5))])[
+        0
+    ]
+    assert ex.status == PLACED and ex.info["pick_attempts"] == 3
+    assert len(driver.world) == 1
+
+
+def test_pick_that_keeps_failing_aborts_without_crashing_or_placing():
+    task = task_by_name("t01")
+    driver = SimDriver(pick_failure_prob=1.0, seed=0)
+    backend = RobotBackend(driver, SyntheticCamera(seed=1), max_pick_retries=2)
+    first = _run(backend, task, [Block("square", Pose(0, 0.5))])[0]
+    assert first.status == ABORTED and first.executed is None and first.blocks == ()
+    assert first.info["pick_attempts"] == 3 and "after 3 attempts" in first.info["error"]
+    assert driver.world == ()
+    driver.pick_failure_prob = 0.0  # the next step works again
+    assert backend.execute(task, (), Block("square", Pose(0, 0.5))).status == PLACED
+
+
+def test_command_rejected_by_safety_aborts_before_the_robot_moves():
+    driver = DryRunDriver()
+    backend = RobotBackend(driver, None)
+    backend.reset(task_by_name("t01"))
+    ex = backend.execute(task_by_name("t01"), (), Block("square", Pose(6.0, 0.5)))
+    assert ex.status == ABORTED and "outside the workspace" in ex.info["error"]
+    assert [c["command"] for c in driver.commands] == ["reset"]
+
+
+def test_missed_marker_keeps_its_last_known_pose_and_is_flagged():
+    class OccludingCamera(SyntheticCamera):
+        hide: tuple[int, ...] = ()
+
+        def capture(self):
+            return self.render(self._world(), self.hide)
+
+    task = task_by_name("t01")
+    camera = OccludingCamera(seed=1)
+    backend = RobotBackend(SimDriver(seed=0), camera)
+    first = _run(backend, task, [Block("square", Pose(0.0, 0.5))])[0]
+    camera.hide = (0,)
+    second = backend.execute(task, first.blocks, Block("square", Pose(0.0, 1.5)))
+    assert second.info["missed"] == [0]
+    assert second.blocks[0] == first.blocks[0]  # exactly the last observation
+    assert not second.info["collapse"]
+    camera.hide = (1,)
+    third = backend.execute(task, second.blocks, Block("square", Pose(0.0, 2.5)))
+    assert third.info["missed"] == [1] and third.blocks[1] == second.blocks[1]
+
+
+def test_new_block_that_falls_off_is_reported_as_a_collapse():
+    task = task_by_name("t01")
+    driver = SimDriver(noise_xz=0.0, noise_theta_deg=0.0)
+    executions = _run(
+        RobotBackend(driver, SyntheticCamera(seed=1)),
+        task,
+        [Block("square", Pose(0, 0.5)), Block("square", Pose(0.7, 1.5))],
+    )
+    ex = executions[-1]
+    assert driver.fallen == (1,)
+    assert ex.status == PLACED and ex.info["collapse"] and ex.info["moved"] == [1]
+    true = driver.true_block(1)
+    assert np.hypot(ex.executed.pose.x - true.pose.x, ex.executed.pose.z - true.pose.z) < 0.01  # seen where it fell
+
+
+def test_dry_run_walks_a_whole_episode_reporting_the_commanded_poses():
+    task = task_by_name("t02")
+    commands = load_known_solutions()["t02_tower"]
+    driver = DryRunDriver()
+    executions = _run(RobotBackend(driver, SyntheticCamera(seed=1)), task, commands)
+    assert all(ex.status == PLACED and ex.info["observed_source"] == "commanded" for ex in executions)
+    assert executions[-1].blocks == tuple(commands)
+    assert not any(ex.info["collapse"] for ex in executions)
+    assert [c["command"] for c in driver.commands] == ["reset"] + ["pick", "place", "retreat"] * len(commands)
+
+
+def _compose(robot: str):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(overrides=["+env=robot", f"+robot={robot}"])
+
+
+@pytest.mark.parametrize("robot", ["sim", "dry_run", "rws"])
+def test_hydra_configs_instantiate_the_backend_from_plain_arguments(robot, monkeypatch):
+    monkeypatch.setenv("BBRL_RWS_HOST", "127.0.0.1")
+    monkeypatch.setenv("BBRL_RWS_USER", "nobody")
+    monkeypatch.setenv("BBRL_RWS_PASSWORD", "unused")
+    cfg = _compose(robot)
+    assert cfg.env.name == "robot" and cfg.env.physics.tol == 0.03
+    backend = instantiate(cfg.env.backend)
+    assert isinstance(backend, RobotBackend)
+    assert backend.safety.tol == cfg.env.physics.tol
+    if robot == "rws":
+        assert backend.driver.live is False
+        assert "live: false" in (ROOT / "conf/robot/rws.yaml").read_text()
+        return
+    ex = _run(backend, task_by_name("t01"), [Block("square", Pose(0.0, 0.5))])[0]
+    assert ex.status == PLACED
+
+
+def test_bbrl_never_imports_robot():
+    for path in (ROOT / "bbrl").rglob("*.py"):
+        assert not re.search(r"^\s*(from|import)\s+robot\b", path.read_text(), re.M), path
