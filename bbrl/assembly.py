@@ -29,6 +29,9 @@ class Physics:
     tol: float = geo.EXACT_TOL
     #: Largest angle (degrees) between two faces that still counts as flush.
     angle_tol_deg: float = 0.1
+    #: Shrink every contact segment by this much at both ends (block units): 0 is the paper's RBE;
+    #: > 0 rejects structures on the tipping limit, which fall under the slightest noise.
+    contact_inset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -74,8 +77,9 @@ class Assembly:
         if not self.blocks:
             return stability.solve(stability.equilibrium_matrices([], physics.mu), margin=margin)
         system = stability.equilibrium_matrices(
-            list(self.polygons), physics.mu, tol=physics.tol, angle_tol_deg=physics.angle_tol_deg
-        )
+            list(self.polygons), physics.mu, tol=physics.tol, angle_tol_deg=physics.angle_tol_deg,
+            inset=physics.contact_inset,
+        )  # fmt: skip
         return stability.solve(system, margin=margin)
 
     def feasible(self, physics: Physics = Physics()) -> FeasibleSet:
@@ -88,4 +92,5 @@ class Assembly:
             physics.mu,
             physics.tol,
             physics.angle_tol_deg,
+            physics.contact_inset,
         )

@@ -6,10 +6,12 @@ commanded block (optionally with placement noise), on a robot the blocks the cam
 detected. The environment then goes on from the observed state (dm_control's
 physics/task split: the backend is the physics, the task scores and terminates).
 
-A backend never decides success or stability; it only reports. ``Execution.status`` says
-whether the placement happened (``"placed"``) or could not be carried out (``"aborted"``,
-e.g. a robot that failed to pick a block after its retries); the environment ends the
-episode on ``"aborted"``.
+A backend never decides success; it reports. ``Execution.status`` says whether the
+placement happened (``"placed"``) or could not be carried out (``"aborted"``, e.g. a robot
+that failed to pick a block after its retries); ``Execution.collapsed`` that the backend
+saw the structure fail (a robot cell notices a placed block that moved). The environment
+ends the episode on either, and also checks every non-exact observed assembly itself
+(valid and stable under its tolerances).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ class Execution:
     executed: Block | None  # the new block as it landed (None if nothing was placed)
     status: str = PLACED  # PLACED or ABORTED
     info: dict[str, object] = field(default_factory=dict)  # backend-specific: timings, residuals, flags
+    #: The backend saw the structure fail (e.g. a placed block moved): the env ends the episode as a collapse.
+    collapsed: bool = False
 
 
 class Backend(abc.ABC):

@@ -31,6 +31,7 @@ class PhysicsConfig:
     angle_tol_deg: float = 0.1
     offsets: list[float] = field(default_factory=lambda: [-1.0, -0.5, 0.0, 0.5, 1.0])
     floor_step: float = 0.5
+    contact_inset: float = 0.0
 
 
 @dataclass
@@ -44,9 +45,10 @@ class EnvConfig:
 @dataclass
 class FeaturesConfig:
     size: int = 64
-    sigma: float = 1.5
-    cost: float = 0.8
+    sigma: float = 2.0
+    cost: float = 1.0
     target_radius_px: int = 1
+    target_channel: str = "field"
 
 
 @dataclass
@@ -59,13 +61,16 @@ class TasksConfig:
 @dataclass
 class AgentConfig:
     widths: list[int] = field(default_factory=lambda: [16, 32, 64])
+    residual: bool = True
     gamma: float = 0.9
     lr: float = 5e-4
     batch_size: int = 32
     episodes: int = 50
     n_policy_iter: int = 2
     n_optim_iter: int = 10
-    target_eval: str = "online"  # which network evaluates Ψ(S', A'): "online" (Algorithm 1) or "target"
+    working_set: int = 256  # per policy iteration, batches come from this many uniformly drawn transitions
+    target_eval: str = "online"
+    q_loss_weight: float = 0.01  # which network evaluates Ψ(S', A'): "online" (Algorithm 1) or "target"
     epsilon_start: float = 0.0
     epsilon_end: float = 0.0
     epsilon_decay_episodes: int = 25
@@ -124,11 +129,18 @@ class EvalConfig:
     max_steps: int | None = None
 
 
+@dataclass
+class DeployConfig(EvalConfig):
+    plan_tolerance: float = 0.05  # a planner keeps its plan while every block is this close to it
+    frames: bool = True  # save the camera frames under RUN_DIR/frames
+
+
 def register() -> None:
-    """Register the schemas (``train_schema``, ``eval_schema``) with Hydra's ConfigStore."""
+    """Register the schemas (``train_schema``, ``eval_schema``, ``deploy_schema``) with Hydra's ConfigStore."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalConfig)
+    cs.store(name="deploy_schema", node=DeployConfig)
 
 
 def tasks_from(cfg: DictConfig | TasksConfig) -> list[Task]:
@@ -156,12 +168,13 @@ def physics_from(cfg: DictConfig | PhysicsConfig) -> Physics:
         mu=float(cfg.mu),
         tol=float(cfg.tol),
         angle_tol_deg=float(cfg.angle_tol_deg),
+        contact_inset=float(cfg.contact_inset),
     )
 
 
 def features_from(cfg: DictConfig | FeaturesConfig) -> FeatureSpec:
     return FeatureSpec(size=int(cfg.size), sigma=float(cfg.sigma), cost=float(cfg.cost),
-                       target_radius_px=int(cfg.target_radius_px))  # fmt: skip
+                       target_radius_px=int(cfg.target_radius_px), target_channel=str(cfg.target_channel))  # fmt: skip
 
 
 def backend_from(cfg: DictConfig):

@@ -13,6 +13,8 @@ Specs (``d = 64``, ``K = k_max``, ``B = block_capacity``)::
                   candidates       bool    (K, d, d)   φ of every feasible placement, zero-padded
                   action_mask      bool    (K,)        which candidate slots are real
                   candidate_params float64 (K, 4)      shape index, x, z, theta (degrees)
+                  candidate_ends   bool    (K,)        placing it surely ends the episode (reaches every
+                                                       target, or uses the last block of the budget)
                   blocks           float64 (B, 4)      the placed blocks (same layout), zero-padded
                   n_blocks         int64   (1,)
                   targets_reached  int64   (1,)        how many targets are reached
@@ -44,6 +46,7 @@ from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from bbrl import features
+from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
 from bbrl.backend import ABORTED, Backend, Execution, SimBackend
 from bbrl.features import FeatureSpec
@@ -131,6 +134,7 @@ class AssemblyEnv(EnvBase):
             action_mask=Binary(n=k, dtype=torch.bool, device=dev),
             # float64: poses must round-trip exactly (contacts are decided at 1e-6 block units).
             candidate_params=Unbounded((k, 4), dtype=torch.float64, device=dev),
+            candidate_ends=Binary(n=k, dtype=torch.bool, device=dev),
             blocks=Unbounded((b, 4), dtype=torch.float64, device=dev),
             n_blocks=Bounded(0, b, (1,), dtype=torch.int64, device=dev),
             targets_reached=Bounded(0, n_t, (1,), dtype=torch.int64, device=dev),
@@ -198,7 +202,7 @@ class AssemblyEnv(EnvBase):
             self._state_img = features.state_image(Assembly(task, ex.blocks).polygons, self.feature_spec)
         reward = float(features.rewards(img[None], self._reward_fields[self.task_index])[0])
         self.assembly = Assembly(task, ex.blocks)
-        if not exact and not self._observed_state_holds():
+        if ex.collapsed or (not exact and not self._observed_state_holds()):
             self.feasible = FeasibleSet(self.feasible.candidates.subset(np.zeros(0, np.int64)), 0, 0, 0)
             self._cand_imgs = self._cand_imgs[:0]
             return self._finish(reward, COLLAPSE, terminated=True)
@@ -231,6 +235,16 @@ class AssemblyEnv(EnvBase):
         self.last_timing["feasible_s"] = t1 - t0
         self.last_timing["render_s"] = time.perf_counter() - t1
 
+    def _candidate_ends(self, polygons: np.ndarray) -> np.ndarray:
+        """For each candidate polygon: would placing it surely end the episode (targets or block budget)?"""
+        task = self.assembly.task
+        if len(self.assembly) + 1 >= task.max_blocks:
+            return np.ones(len(polygons), bool)
+        missing = task.target_array[~self.assembly.reached(self.physics.tol)]
+        if len(missing) == 0:
+            return np.ones(len(polygons), bool)
+        return geo.contains_points(polygons, missing, self.physics.tol).all(1)
+
     def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
         out = self._observation(outcome)
         out.set("reward", torch.tensor([reward], dtype=torch.float32, device=self.device))
@@ -258,9 +272,11 @@ class AssemblyEnv(EnvBase):
         # check_env_specs and rollouts without a policy) draw feasible placements only.
         self.action_spec.update_mask(mask if n_c else None)
         cparams = torch.zeros((k, 4), dtype=torch.float64)
+        ends = torch.zeros(k, dtype=torch.bool)
         if n_c:
             c = fs.candidates
             cparams[:n_c] = torch.from_numpy(np.concatenate([c.shape[:, None], c.pose], 1))
+            ends[:n_c] = torch.from_numpy(self._candidate_ends(c.polygon))
         blocks = torch.zeros((b, 4), dtype=torch.float64)
         nb = len(self.assembly)
         blocks[:nb] = torch.from_numpy(block_params(self.assembly.blocks)[:b])
@@ -274,6 +290,7 @@ class AssemblyEnv(EnvBase):
                 "candidates": cands,
                 "action_mask": mask,
                 "candidate_params": cparams,
+                "candidate_ends": ends,
                 "blocks": blocks,
                 "n_blocks": torch.tensor([nb], dtype=torch.int64),
                 "targets_reached": torch.tensor([reached], dtype=torch.int64),

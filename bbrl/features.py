@@ -11,28 +11,31 @@ All images are ``d × d`` (default ``d = 64``) over the construction space, pixe
   no pixel centre lies on a block edge, so touching blocks never share a pixel there.
   Rasterising is vectorised over candidates: each polygon is tested only on the ``w × w``
   window of pixels around its bounding box (``w = 16`` covers every block at any angle).
-* **ξ(T)**: channel 0 the obstacles (same rule), channel 1 the targets, each a
-  ``(2 r + 1)²``-pixel square (``r = target_radius_px``, default 1) around the pixel
-  containing it, so that the U-Net sees a target after two 2× poolings.
-* **ρ(T)** = ``(Σ_t exp(-‖p - t‖² / (2 σ²)) - C) / a`` at every pixel centre ``p``: the
-  targets convolved with a unit-peak Gaussian of width ``σ`` (block units), minus a
-  constant ``C``, divided by ``a`` = pixels per unit block area (``(d / 10)²`` = 40.96),
-  so that r(A, T) is in units of block area: a unit square sitting on a target earns
-  about ``1 - C`` and one far from every target costs ``C``.
+* **ξ(T)**: channel 0 the obstacles (same rule), channel 1 the targets — by default the
+  smooth target field ``G`` below (peak 1 at each target; the network then sees how far
+  every pixel is from a target), or with ``target_channel="marks"`` a ``(2 r + 1)²``-pixel
+  square around each target (``r = target_radius_px``).
+* **ρ(T)** = ``(G - C) / a`` with ``G = max_t exp(-‖p - t‖² / (2 σ²))`` at every pixel
+  centre ``p``: each target convolved with a unit-peak Gaussian of width ``σ`` (block units),
+  combined by the maximum (the nearest target counts), minus a constant ``C``, divided
+  by ``a`` = pixels per unit block area (``(d / 10)²`` = 40.96), so that r(A, T) is in units
+  of block area: a unit square on a target costs about ``1 - G ≈ 0`` and one far from every
+  target costs ``C``.
 
-Why ``σ = 1.5`` and ``C = 0.8`` (defaults). A block's reward is the mean of ``G - C`` over
-its area (``G`` the Gaussian field). The episode ends when every target is reached, so if a
-block placed *next to* a target earned more than ``(1 - γ)`` times what the block reaching
-it earns, the return-maximising policy would keep placing blocks around a target before
-reaching it. With ``σ = 1.5`` a unit square just below a target averages ``G = 0.79`` and
-one touching it at a corner ``G = 0.77`` (measured, ``tests/test_features.py``), so
-``C >= 0.79`` is needed: at ``C = 0.8`` only blocks that cover a target earn more than
-zero (up to about +0.3), every other block costs (up to 0.8 per unit area far from the
-targets) and fewer blocks is better, while ``G`` still falls smoothly from 1 to 0.1 over
-3.2 blocks and so points the way up a tower. A smaller ``σ`` gives no signal at the foot
-of a tower (``σ = 1``: ``G = 0.12`` two blocks away); a larger one makes blocks beside a
-target score like the one on it (``σ = 2``: 0.89 beside, 0.82 at the corner). ``C = 0``
-gives no reason to use few blocks.
+Why ``C = 1`` and ``σ = 2`` (defaults). A block's reward is the mean of ``G - C`` over its
+area (``G`` the target field, at most 1). The episode ends when every target is reached,
+so any positive reward near a target would pay the return-maximising policy to keep
+placing blocks around a target before reaching it: with ``σ = 1.5`` a unit square just
+below a target averages ``G = 0.79``, one touching it at a corner ``G = 0.77``, and with two
+targets 2 blocks apart the summed fields reach 1.6 between them (measured; with ``C = 0.8``
+a trained agent solved t10 in 8 blocks instead of 3 and earned a positive return). With
+``C = 1`` and ``G <= 1`` no block ever earns more than 0, so every block costs, fewer
+blocks is always better, and reaching the targets (which ends the episode) is the only
+way to stop paying. With costs only, ``σ`` no longer trades off against hovering and can be
+chosen for reach: ``σ = 2`` leaves a gradient at the foot of the tallest benchmark tower
+(``G = 0.08`` 4.5 blocks below a target and 0.32 at 3 blocks, against 0.01 and 0.14 with
+``σ = 1.5``, where the greedy policy placed its first blocks anywhere along the floor),
+while keeping the fields of targets 5–6 blocks apart distinct.
 """
 
 from __future__ import annotations
@@ -54,9 +57,10 @@ class FeatureSpec:
     """Resolution and reward-field parameters of the image features."""
 
     size: int = 64
-    sigma: float = 1.5  # Gaussian width of the target field, block units
-    cost: float = 0.8  # the constant C subtracted from the target field
+    sigma: float = 2.0  # Gaussian width of the target field, block units
+    cost: float = 1.0  # the constant C subtracted from the target field
     target_radius_px: int = 1
+    target_channel: str = "field"  # ξ's target channel: "field" (the smooth G) or "marks" (small squares)
 
     def __post_init__(self) -> None:
         if self.size < 8:
@@ -65,6 +69,8 @@ class FeatureSpec:
             raise ValueError(f"FeatureSpec.sigma must be positive, got {self.sigma}")
         if self.cost < 0:
             raise ValueError(f"FeatureSpec.cost (C) must be nonnegative, got {self.cost}")
+        if self.target_channel not in ("field", "marks"):
+            raise ValueError(f"FeatureSpec.target_channel must be 'field' or 'marks', got {self.target_channel!r}")
 
     @property
     def pitch(self) -> float:
@@ -131,11 +137,32 @@ def state_image(polygons: NDArray[np.float64], spec: FeatureSpec = FeatureSpec()
     return rasterize(polygons, spec).sum(0, dtype=np.float32)
 
 
+def target_field(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.float64]:
+    """``G = max_t exp(-‖p - t‖² / (2 σ²))`` at every pixel centre: the nearest target's unit-peak Gaussian.
+
+    The maximum, not the sum, over targets: summed fields of several targets exceed 1 over
+    wide regions between them (2 targets 5 blocks apart with ``σ = 3``: 1.4 at the midpoint),
+    where every block would then cost nothing and point nowhere.
+    """
+    xc, zc = spec.centres
+    g = np.zeros((spec.size, spec.size))
+    for tx, tz in task.targets:
+        g = np.maximum(g, np.exp(-((xc[None, :] - tx) ** 2 + (zc[:, None] - tz) ** 2) / (2 * spec.sigma**2)))
+    return g
+
+
 def task_image(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.float32]:
-    """ξ(T): channel 0 obstacles, channel 1 targets; ``(2, d, d)`` float32."""
+    """ξ(T): channel 0 obstacles, channel 1 targets; ``(2, d, d)`` float32.
+
+    The target channel is ``spec.target_channel``: ``"field"`` (default) the smooth target
+    field ``G`` (peak 1 at each target), ``"marks"`` a ``(2 r + 1)²``-pixel square per target.
+    """
     out = np.zeros((2, spec.size, spec.size), np.float32)
     if task.obstacles:
         out[0] = rasterize(task.obstacle_polygons, spec).any(0)
+    if spec.target_channel == "field":
+        out[1] = target_field(task, spec)
+        return out
     r = spec.target_radius_px
     for tx, tz in task.targets:
         j = int(np.clip((tx - geo.X_MIN) / spec.pitch, 0, spec.size - 1))
@@ -145,12 +172,8 @@ def task_image(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.floa
 
 
 def reward_field(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.float32]:
-    """ρ(T) = (Σ_t Gaussian(p - t; σ) - C) / pixels-per-unit-area, ``(d, d)`` float32."""
-    xc, zc = spec.centres
-    g = np.zeros((spec.size, spec.size))
-    for tx, tz in task.targets:
-        g += np.exp(-((xc[None, :] - tx) ** 2 + (zc[:, None] - tz) ** 2) / (2 * spec.sigma**2))
-    return ((g - spec.cost) / spec.pixels_per_unit_area).astype(np.float32)
+    """ρ(T) = (G - C) / pixels-per-unit-area, ``(d, d)`` float32 (``G`` from :func:`target_field`)."""
+    return ((target_field(task, spec) - spec.cost) / spec.pixels_per_unit_area).astype(np.float32)
 
 
 def rewards(images, field):

@@ -250,6 +250,21 @@ class Interfaces:
     def __len__(self) -> int:
         return len(self.a)
 
+    def inset(self, distance: float) -> Interfaces:
+        """Move both endpoints of every segment ``distance`` inward; drop segments not longer than ``2 distance``.
+
+        A conservative contact model: the resultant of each interface must then lie at least
+        ``distance`` inside its edges, so that structures on the tipping limit count as unstable.
+        """
+        if distance <= 0 or len(self) == 0:
+            return self
+        d = self.p1 - self.p0
+        length = np.linalg.norm(d, axis=1)
+        keep = length > 2 * distance
+        u = d[keep] / length[keep, None]
+        return Interfaces(self.a[keep], self.b[keep], self.p0[keep] + distance * u, self.p1[keep] - distance * u,
+                          self.normal[keep])  # fmt: skip
+
     @staticmethod
     def empty() -> Interfaces:
         z2 = np.zeros((0, 2))

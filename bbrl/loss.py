@@ -6,6 +6,7 @@ For a transition ``(S, A, S', T)``::
     Y   = φ(A) + γ Ψ_eval(S', A', T)     if S' is not terminal
     Y   = φ(A)                           otherwise
     L(θ) = mean over the batch and the image of (Y - Ψθ(S, A, T))²
+         (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), ρ(T)⟩², ``loss_q``, optional)
 
 ``Ψ_eval`` is the online network (``target_eval="online"``: Algorithm 1 as printed, the
 default) or the target network (``"target"``: the usual DQN choice). ``S'`` is terminal
@@ -18,7 +19,15 @@ weights; so :meth:`next_actions` is called once per stored next state per target
 (the trainer caches its result, ``next_action_image``), not once per sampled batch.
 
 Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`` ξ(T),
-``next_state`` ψ(S'), ``next_action_image`` φ(A'), ``terminal``.
+``next_state`` ψ(S'), ``next_action_image`` φ(A'), ``terminal``, and (optional)
+``action_ends``/``next_action_ends``: whether A (A') surely ends the episode, which zeroes
+the network's future part (:class:`bbrl.nets.SuccessorFeatures`); ``reward_field`` ρ(T)
+when ``q_weight > 0``.
+
+``loss_q`` is not in the paper. Only ``Q = ⟨Ψ, ρ⟩`` decides, and the image loss spreads the
+same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor
+features of 794 benchmark states (8-16-32 U-Net, 1000 Adam steps) left a held-out mean
+|Q error| of 0.53 with the image loss alone and 0.43 with ``q_weight = 0.01``.
 """
 
 from __future__ import annotations
@@ -50,10 +59,13 @@ class SuccessorFeatureLoss(LossModule):
 
         state: str = "state"
         action_image: str = "action_image"
+        action_ends: str = "action_ends"
         task: str = "task"
         next_state: str = "next_state"
         next_action_image: str = "next_action_image"
+        next_action_ends: str = "next_action_ends"
         terminal: str = "terminal"
+        reward_field: str = "reward_field"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -61,8 +73,11 @@ class SuccessorFeatureLoss(LossModule):
     value_network_params: TensorDictParams
     target_value_network_params: TensorDictParams
 
-    def __init__(self, net: SuccessorFeatures, gamma: float = 0.9, target_eval: str = "online") -> None:
+    def __init__(
+        self, net: SuccessorFeatures, gamma: float = 0.9, target_eval: str = "online", q_weight: float = 0.0
+    ) -> None:
         super().__init__()
+        self.q_weight = float(q_weight)
         if target_eval not in ("online", "target"):
             raise ValueError(f"target_eval must be 'online' or 'target', got {target_eval!r}")
         if not 0.0 <= gamma <= 1.0:
@@ -74,24 +89,31 @@ class SuccessorFeatureLoss(LossModule):
     def _keys(self) -> _AcceptedKeys:
         return self.tensor_keys
 
-    def _successor(self, params, state, action, task) -> torch.Tensor:
+    def _successor(self, params, state, action, task, ends=None) -> torch.Tensor:
         with params.to_module(self.value_network):
-            return self.value_network.module(state, action, task)
+            return self.value_network.module(state, action, task, ends)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self._keys()
         state, action, task = tensordict.get(k.state), tensordict.get(k.action_image), tensordict.get(k.task)
-        psi = self._successor(self.value_network_params, state, action, task)
+        psi = self._successor(self.value_network_params, state, action, task, tensordict.get(k.action_ends, None))
         with torch.no_grad():
             params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
             psi_next = self._successor(params.detach(), tensordict.get(k.next_state),
-                                       tensordict.get(k.next_action_image), task)  # fmt: skip
+                                       tensordict.get(k.next_action_image), task,
+                                       tensordict.get(k.next_action_ends, None))  # fmt: skip
             live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None]
             target = action.float() + self.gamma * live * psi_next
         loss = torch.nn.functional.mse_loss(psi, target)
+        out = {}
+        if self.q_weight > 0:
+            # The decision only needs Q = <Ψ, ρ>: also penalise the error of that projection.
+            field = tensordict.get(k.reward_field)
+            out["loss_q"] = self.q_weight * ((psi - target) * field).flatten(1).sum(1).pow(2).mean()
         return TensorDict(
             {
                 "loss_sf": loss,
+                **out,
                 "td_error": (psi.detach() - target).pow(2).mean(),
                 "psi_mass": psi.detach().flatten(1).sum(1).mean(),
             },
@@ -106,6 +128,7 @@ class SuccessorFeatureLoss(LossModule):
         reward_fields: torch.Tensor,
         candidates: list[torch.Tensor],
         chunk: int = 256,
+        ends: list[torch.Tensor] | None = None,
     ) -> list[int]:
         """``A' = argmax`` of the *target* network's Q over the feasible candidates of each ``S'``.
 
@@ -121,11 +144,13 @@ class SuccessorFeatureLoss(LossModule):
             raise ValueError("next_actions needs at least one feasible candidate per state (a terminal S' has none)")
         owner = torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes))
         acts = torch.cat(candidates)
+        all_ends = torch.cat(ends) if ends is not None else None
         q = torch.empty(len(acts))
         with self.target_value_network_params.to_module(self.value_network):
             net = self.value_network.module
             for lo in range(0, len(acts), chunk):
                 o = owner[lo : lo + chunk]
-                psi = net(next_states[o], acts[lo : lo + chunk], tasks[o])
+                e = all_ends[lo : lo + chunk] if all_ends is not None else None
+                psi = net(next_states[o], acts[lo : lo + chunk], tasks[o], e)
                 q[lo : lo + chunk] = q_values(psi, reward_fields[o]).float().cpu()
         return [int(torch.argmax(part)) for part in torch.split(q, sizes)]

@@ -57,6 +57,11 @@ class UNet(nn.Module):
             c = w_skip
         self.head = nn.Conv2d(c, 1, 1)
 
+    def zero_output(self) -> None:
+        """Zero the last layer, so that the initial output is exactly 0 (used with a residual Ψ)."""
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+
     @property
     def factor(self) -> int:
         return 2 ** (len(self.widths) - 1)
@@ -84,21 +89,37 @@ class SuccessorFeatures(nn.Module):
     """Ψθ(S, A, T) on feature images, with optional bf16 autocast and channels-last memory on CPU.
 
     ``forward(state, action, task)`` takes ``(N, d, d)``, ``(N, d, d)``, ``(N, 2, d, d)`` and
-    returns ``(N, d, d)`` in float32.
+    returns ``(N, d, d)`` in float32. With ``residual`` (default) the U-Net predicts only the
+    future part: ``Ψθ = φ(A) + Uθ(ψ, φ, ξ)``, which is exact in its first term by the
+    definition ``Ψ = φ(A) + Σ_t γ^t φ(A_{t+1})``; so an untrained network already ranks
+    candidates by their immediate reward, and training only has to learn what follows.
+    ``ends`` (from the env's ``candidate_ends``) zeroes that future for actions that surely end
+    the episode — all targets reached or the block budget used up — which the environment
+    knows exactly and a network trained on images learned only poorly (measured: terminal
+    transitions kept 10–80 pixels of spurious future mass after 1500 steps on a fixed buffer).
     """
 
-    def __init__(self, widths: Sequence[int] = (16, 32, 64), bf16: bool = False) -> None:
+    def __init__(self, widths: Sequence[int] = (16, 32, 64), bf16: bool = False, residual: bool = True) -> None:
         super().__init__()
         self.unet = UNet(widths)
         self.bf16 = bool(bf16)
+        self.residual = bool(residual)
+        if self.residual:
+            self.unet.zero_output()  # the untrained Ψθ is exactly φ(A): a greedy-on-reward policy
         if self.bf16:
             self.unet.to(memory_format=torch.channels_last)
 
-    def forward(self, state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, state: torch.Tensor, action: torch.Tensor, task: torch.Tensor, ends: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Ψθ(S, A, T); ``ends`` ``(N,)`` bool marks actions that surely end the episode (no future)."""
         x = stack_inputs(state, action, task)
         device_type = x.device.type
         if self.bf16:
             x = x.contiguous(memory_format=torch.channels_last)
         with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
             out = self.unet(x)
-        return out.float()
+        out = out.float()
+        if ends is not None:
+            out = out * (~ends.reshape(-1, 1, 1)).float()
+        return out + action.float() if self.residual else out

@@ -266,6 +266,7 @@ def feasible_placements(
     mu: float = DEFAULT_MU,
     tol: float = geo.EXACT_TOL,
     angle_tol_deg: float = 0.1,
+    contact_inset: float = 0.0,
 ) -> FeasibleSet:
     """Feasible placements after an assembly of ``polygons`` ``(n, 4, 2)`` (assumed stable)."""
     polygons = np.asarray(polygons, np.float64).reshape(-1, 4, 2)
@@ -273,7 +274,7 @@ def feasible_placements(
     valid = cands.subset(np.nonzero(valid_mask(cands, polygons, obstacles, tol))[0])
     if len(valid) == 0:
         return FeasibleSet(valid, len(cands), 0, 0)
-    ctx = StabilityContext(polygons, mu=mu, tol=tol, angle_tol_deg=angle_tol_deg)
+    ctx = StabilityContext(polygons, mu=mu, tol=tol, angle_tol_deg=angle_tol_deg, inset=contact_inset)
     stable, statuses = ctx.check_candidates(valid.polygon)
     failures = sum(s == SOLVER_FAILURE for s in statuses)
     return FeasibleSet(valid.subset(np.nonzero(stable)[0]), len(cands), len(valid), failures)

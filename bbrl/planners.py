@@ -107,19 +107,28 @@ class BeamPolicy(_RowPolicy):
         t = int(td.get("task_index").reshape(-1)[0])
         n = int(td.get("n_blocks").reshape(-1)[0])
         state = Assembly(self.tasks[t], blocks_from_params(td.get("blocks"), n))
-        plan = self.plan(t, state)
         params = td.get("candidate_params")[torch.as_tensor(idx)].cpu().numpy()
-        if len(plan) <= n:  # no plan reaches the targets from here: take the first feasible placement
-            return int(idx[0])
-        nxt = plan[n]
-        same = params[:, 0] == SHAPE_NAMES.index(nxt.shape)
-        d = np.abs(params[:, 1] - nxt.pose.x) + np.abs(params[:, 2] - nxt.pose.z)
-        d += np.abs(((params[:, 3] - nxt.pose.theta + 180.0) % 360.0) - 180.0) / 360.0
-        d[~same] = np.inf
-        best = int(np.argmin(d))
-        if not np.isfinite(d[best]):
-            raise RuntimeError(f"planned block {nxt} is not among the feasible placements")
-        return int(idx[best])
+        for attempt in range(2):
+            plan = self.plan(t, state)
+            if len(plan) <= n:  # no plan reaches the targets from here: take the first feasible placement
+                return int(idx[0])
+            best, dist = _nearest(params, plan[n])
+            if dist <= max(self.match_tol, 1e-6) or attempt == 1:
+                return int(idx[best])
+            self._plans.pop(t, None)  # the plan's next block is not feasible here: plan again from this state
+        raise AssertionError("unreachable")
+
+
+def _nearest(params: np.ndarray, block: Block) -> tuple[int, float]:
+    """Index of the candidate row ``(shape, x, z, theta)`` closest to ``block``, and its position distance."""
+    same = params[:, 0] == SHAPE_NAMES.index(block.shape)
+    d = np.abs(params[:, 1] - block.pose.x) + np.abs(params[:, 2] - block.pose.z)
+    d_theta = np.abs(((params[:, 3] - block.pose.theta + 180.0) % 360.0) - 180.0) / 360.0
+    d = np.where(same, d, np.inf)
+    best = int(np.argmin(d + d_theta))
+    if not np.isfinite(d[best]):
+        return 0, float("inf")
+    return best, float(d[best])
 
 
 def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float) -> bool:

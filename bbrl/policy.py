@@ -30,13 +30,22 @@ from bbrl.nets import SuccessorFeatures
 
 
 def successor_features(
-    net: SuccessorFeatures, state: torch.Tensor, task: torch.Tensor, actions: torch.Tensor, chunk: int = 256
+    net: SuccessorFeatures,
+    state: torch.Tensor,
+    task: torch.Tensor,
+    actions: torch.Tensor,
+    chunk: int = 256,
+    ends: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Ψθ(S, A_k, T) for one state ``(d, d)``, its task ``(2, d, d)`` and candidates ``(k, d, d)``: ``(k, d, d)``."""
+    """Ψθ(S, A_k, T) for one state ``(d, d)``, its task ``(2, d, d)`` and candidates ``(k, d, d)``: ``(k, d, d)``.
+
+    ``ends`` ``(k,)`` marks candidates that surely end the episode (see :class:`bbrl.nets.SuccessorFeatures`).
+    """
     outs = []
-    for a in torch.split(actions, chunk):
+    ends_parts = torch.split(ends, chunk) if ends is not None else [None] * ((len(actions) + chunk - 1) // chunk)
+    for a, e in zip(torch.split(actions, chunk), ends_parts, strict=True):
         n = a.shape[0]
-        outs.append(net(state.expand(n, *state.shape), a, task.expand(n, *task.shape)))
+        outs.append(net(state.expand(n, *state.shape), a, task.expand(n, *task.shape), e))
     return torch.cat(outs) if outs else actions.new_zeros((0, *actions.shape[1:]), dtype=torch.float32)
 
 
@@ -48,7 +57,7 @@ def q_values(psi: torch.Tensor, reward_field: torch.Tensor) -> torch.Tensor:
 class SuccessorFeaturePolicy(TensorDictModuleBase):
     """Greedy (optionally ε-greedy) policy on ``Q = ⟨Ψθ, ρ⟩`` over the feasible candidates."""
 
-    in_keys = ["state", "task", "reward_field", "candidates", "action_mask"]
+    in_keys = ["state", "task", "reward_field", "candidates", "action_mask", "candidate_ends"]
     out_keys = ["action", "greedy_action", "action_value", "chosen_action_value"]
 
     def __init__(
@@ -76,9 +85,11 @@ class SuccessorFeaturePolicy(TensorDictModuleBase):
         device = next(self.net.parameters()).device
         t0 = time.perf_counter()
         with torch.no_grad():
+            ends = td.get("candidate_ends", None)
             psi = successor_features(
                 self.net, td.get("state").to(device), td.get("task").to(device),
                 td.get("candidates")[valid].to(device), self.chunk,
+                ends[valid].to(device) if ends is not None else None,
             )  # fmt: skip
             q = q_values(psi, td.get("reward_field").to(device)).cpu()
         self.inference_seconds += time.perf_counter() - t0

@@ -9,17 +9,20 @@ state               uint8 (d, d)             4096
 action_image        bool (d, d)              4096
 next_state          uint8 (d, d)             4096
 next_params         float32 (K, 4)           2560
+next_ends           bool (K,)                160
+action_ends         bool ()                  1
 next_n              int64 ()                 8
 task_index          int64 ()                 8
 terminal, reward    bool (), float32 ()      5
 ==================  =======================  ==========
 
-(``d = 64``, ``K = k_max = 160``: 14.8 kB a transition.) The next state's candidate set is
+(``d = 64``, ``K = k_max = 160``: 15.0 kB a transition.) The next state's candidate set is
 kept as placement parameters and rasterised only when ``A'`` must be recomputed, instead of
 ``K`` images (655 kB as bool). Task images and reward fields are looked up by
-``task_index``. Outside the TorchRL buffer, ``next_action`` ``(capacity, d, d)`` bool and
-``cache_version`` ``(capacity,)`` hold ``φ(A')`` and the target-network version it was
-computed with (another 4 kB a slot).
+``task_index``; ``*_ends`` say whether an action surely ends the episode (the env's
+``candidate_ends``). Outside the TorchRL buffer, ``next_action`` ``(capacity, d, d)`` bool,
+``next_action_ends`` and ``cache_version`` ``(capacity,)`` hold ``φ(A')``, whether ``A'``
+ends the episode, and the target-network version it was computed with (4 kB a slot).
 
 ``A'`` is computed once per stored next state per target period: a new transition comes
 with the rollout's own greedy choice at ``S'`` — the rollout ran with the network that is
@@ -38,11 +41,12 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from bbrl.features import FeatureSpec, rasterize_params
 
-FIELDS = ("state", "action_image", "next_state", "next_params", "next_n", "task_index", "terminal", "reward")
+FIELDS = ("state", "action_image", "action_ends", "next_state", "next_params", "next_ends", "next_n", "task_index",
+          "terminal", "reward")  # fmt: skip
 
 
-def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor]:
-    """Stored form of one episode's env transitions, and ``φ(A')`` of the rollout's greedy choices.
+def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
+    """Stored form of one episode's env transitions, and ``φ(A')`` (and its ``ends``) of the rollout's greedy choices.
 
     ``transitions[t]`` is the env tensordict of step ``t`` (root and ``next``), as kept by
     :func:`bbrl.rollout.run_episode`; step ``t + 1``'s ``greedy_action`` is the greedy
@@ -57,8 +61,10 @@ def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor
         {
             "state": td["state"].round().clamp(0, 255).to(torch.uint8),
             "action_image": cands[rows, action],
+            "action_ends": td["candidate_ends"][rows, action],
             "next_state": td["next", "state"].round().clamp(0, 255).to(torch.uint8),
             "next_params": td["next", "candidate_params"].float(),
+            "next_ends": td["next", "candidate_ends"],
             "next_n": td["next", "action_mask"].sum(-1).reshape(n),
             "task_index": td["task_index"].reshape(n),
             "terminal": td["next", "done"].reshape(n),
@@ -67,10 +73,12 @@ def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor
         batch_size=[n],
     )
     greedy_next = torch.zeros((n, *cands.shape[-2:]), dtype=torch.bool)
+    greedy_ends = torch.zeros(n, dtype=torch.bool)
     if n > 1 and "greedy_action" in td.keys():
         g = td["greedy_action"].reshape(n)[1:]
         greedy_next[:-1] = cands[rows[1:], g]
-    return out, greedy_next
+        greedy_ends[:-1] = td["candidate_ends"][rows[1:], g]
+    return out, greedy_next, greedy_ends
 
 
 def _key(state: torch.Tensor, params: torch.Tensor, n: int, task: int) -> bytes:
@@ -93,6 +101,7 @@ class TransitionReplay:
         )
         d = spec.size
         self.next_action = torch.zeros((self.capacity, d, d), dtype=torch.bool)
+        self.next_action_ends = torch.zeros(self.capacity, dtype=torch.bool)
         self.cache_version = torch.full((self.capacity,), -1, dtype=torch.int64)
         self.recomputed = 0  # how many A' were recomputed (statistics)
         self.candidates_evaluated = 0
@@ -104,9 +113,10 @@ class TransitionReplay:
         """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``."""
         if not transitions:
             return torch.zeros(0, dtype=torch.int64)
-        data, greedy_next = compact(transitions)
+        data, greedy_next, greedy_ends = compact(transitions)
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
+        self.next_action_ends[idx] = greedy_ends
         # The last transition's S' has no rollout choice: fine when terminal, else recompute later.
         known = torch.ones(len(idx), dtype=torch.bool)
         known[-1] = bool(data["terminal"][-1])
@@ -133,33 +143,39 @@ class TransitionReplay:
             )
             todo.setdefault(k, []).append(i)
         firsts = [rows[0] for rows in todo.values()]
-        cand_imgs = []
+        cand_imgs, cand_ends = [], []
         for i in firsts:
             n = int(batch["next_n"][i])
             cand_imgs.append(torch.from_numpy(rasterize_params(batch["next_params"][i][:n].numpy(), self.spec)))
+            cand_ends.append(batch["next_ends"][i][:n])
         sel = torch.tensor(firsts)
         t_idx = batch["task_index"][sel]
         choice = loss.next_actions(batch["next_state"][sel].float(), task_images[t_idx], reward_fields[t_idx],
-                                   cand_imgs, chunk)  # fmt: skip
+                                   cand_imgs, chunk, ends=cand_ends)  # fmt: skip
         self.candidates_evaluated += sum(len(c) for c in cand_imgs)
-        for rows, imgs, a in zip(todo.values(), cand_imgs, choice, strict=True):
+        for rows, imgs, ends, a in zip(todo.values(), cand_imgs, cand_ends, choice, strict=True):
             slots = index[torch.tensor(rows)]
             self.next_action[slots] = imgs[a]
+            self.next_action_ends[slots] = ends[a]
             self.cache_version[slots] = version
         self.recomputed += len(firsts)
         return len(firsts)
 
-    def loss_batch(self, batch: TensorDictBase, task_images: torch.Tensor) -> TensorDict:
+    def loss_batch(self, batch: TensorDictBase, task_images: torch.Tensor,
+                   reward_fields: torch.Tensor | None = None) -> TensorDict:  # fmt: skip
         """The tensordict :class:`bbrl.loss.SuccessorFeatureLoss` reads (images as float)."""
         index = batch["index"]
         return TensorDict(
             {
                 "state": batch["state"].float(),
                 "action_image": batch["action_image"],
+                "action_ends": batch["action_ends"],
                 "task": task_images[batch["task_index"]],
                 "next_state": batch["next_state"].float(),
                 "next_action_image": self.next_action[index],
+                "next_action_ends": self.next_action_ends[index],
                 "terminal": batch["terminal"],
+                **({"reward_field": reward_fields[batch["task_index"]]} if reward_fields is not None else {}),
             },
             batch_size=batch.batch_size,
         )
@@ -168,6 +184,7 @@ class TransitionReplay:
         return {
             "buffer": self.buffer.state_dict(),
             "next_action": self.next_action[: len(self)].clone(),
+            "next_action_ends": self.next_action_ends.clone(),
             "cache_version": self.cache_version.clone(),
             "generator": self.generator.get_state(),
             "recomputed": self.recomputed,
@@ -178,6 +195,7 @@ class TransitionReplay:
         self.buffer.load_state_dict(state["buffer"])
         n = len(state["next_action"])
         self.next_action[:n] = state["next_action"]
+        self.next_action_ends.copy_(state["next_action_ends"])
         self.cache_version.copy_(state["cache_version"])
         self.generator.set_state(state["generator"])
         self.recomputed = int(state["recomputed"])

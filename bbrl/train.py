@@ -107,9 +107,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     env = make_env(cfg)
     tasks = env.tasks
     spec = env.feature_spec
-    net_config = {"widths": list(a.widths), "bf16": bool(a.bf16)}
+    net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
     net = SuccessorFeatures(**net_config).to(device)
-    loss_module = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval))
+    loss_module = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),
+                                       q_weight=float(a.q_loss_weight))  # fmt: skip
     target_updater = HardUpdate(loss_module, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=float(a.lr))
     replay = TransitionReplay(int(cfg.buffer.capacity), int(a.batch_size), spec, seed=int(cfg.seed))
@@ -162,17 +163,30 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
 
         # Update the policy using the transitions stored in the replay buffer (lines 13-20).
         losses, t_update, t_select, n_recomputed = [], 0.0, 0.0, 0
+        working_set = int(a.working_set)
         for _ in range(int(a.n_policy_iter)):
-            for _ in range(int(a.n_optim_iter)):
-                batch = replay.sample()
+            pool = None
+            if working_set > 0:
+                # A' depends only on the target network, fixed for this policy iteration: draw the
+                # iteration's samples from one uniform working set and compute its A' once.
+                pool = replay.buffer.sample(working_set)
                 ts = time.perf_counter()
-                n_recomputed += replay.refresh(batch, loss_module, target_version, task_images, reward_fields,
+                n_recomputed += replay.refresh(pool, loss_module, target_version, task_images, reward_fields,
                                                int(a.candidate_chunk))  # fmt: skip
                 t_select += time.perf_counter() - ts
+            for _ in range(int(a.n_optim_iter)):
+                if pool is None:
+                    batch = replay.sample()
+                    ts = time.perf_counter()
+                    n_recomputed += replay.refresh(batch, loss_module, target_version, task_images, reward_fields,
+                                                   int(a.candidate_chunk))  # fmt: skip
+                    t_select += time.perf_counter() - ts
+                else:
+                    batch = pool[torch.randint(len(pool), (int(a.batch_size),), generator=replay.generator)]
                 tu = time.perf_counter()
-                out = loss_module(replay.loss_batch(batch, task_images).to(device))
+                out = loss_module(replay.loss_batch(batch, task_images, reward_fields).to(device))
                 optimizer.zero_grad(set_to_none=True)
-                out["loss_sf"].backward()
+                (out["loss_sf"] + out.get("loss_q", 0.0)).backward()
                 if a.grad_clip and a.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(loss_module.parameters(), float(a.grad_clip))
                 optimizer.step()
@@ -181,6 +195,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 t_update += time.perf_counter() - tu
             target_updater.step()  # θ̄ ← θ
             target_version += 1
+
+        # With ε > 0 the rollouts explore; the solved-task curve comes from a greedy pass (not stored).
+        if policy.epsilon > 0:
+            eps, policy.epsilon = policy.epsilon, 0.0
+            results = [run_episode(env, policy, ti, gamma=float(a.gamma)) for ti in range(len(tasks))]
+            policy.epsilon = eps
 
         # Tracking and checkpoint.
         s = summarize(results)

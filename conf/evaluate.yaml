@@ -16,9 +16,10 @@ trials: 1
 max_steps: null
 features:
   size: 64
-  sigma: 1.5
-  cost: 0.8
+  sigma: 2.0           # Gaussian width of the target field (block units); reasoning in bbrl/features.py
+  cost: 1.0
   target_radius_px: 1
+  target_channel: field  # xi's target channel: the smooth field G, or marks (3x3 squares)
 
 hydra:
   run:

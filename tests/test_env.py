@@ -161,3 +161,20 @@ def test_env_runs_under_serial_and_parallel_env():
     r = par.rollout(3, policy=RandomPolicy(seed=0), break_when_any_done=False)
     assert r.shape == torch.Size([2, 3]) and r["action_mask"].any(-1).all()
     par.close()
+
+
+def test_candidate_ends_marks_exactly_the_placements_that_finish_the_episode():
+    task = Task("low", ((0.0, 0.5),))  # any block covering (0, 0.5) on the floor solves it
+    env = AssemblyEnv([task])
+    td = env.reset()
+    n = int(td["action_mask"].sum())
+    polys = env.feasible.candidates.polygon
+    covers = [bool((p[:, 0].min() <= 0 <= p[:, 0].max()) and (p[:, 1].min() <= 0.5 <= p[:, 1].max())) for p in polys]
+    from bbrl import geometry as geo
+
+    truth = geo.contains_points(polys, np.array([[0.0, 0.5]])).reshape(-1)
+    assert td["candidate_ends"][:n].tolist() == truth.tolist()
+    assert any(covers) and not td["candidate_ends"][n:].any()
+    one_left = AssemblyEnv([Task("high", ((0.0, 9.0),), max_blocks=1)])
+    td = one_left.reset()
+    assert td["candidate_ends"][: int(td["action_mask"].sum())].all()  # the last block of the budget

@@ -46,11 +46,24 @@ def test_state_image_is_the_sum_of_block_images():
 
 def test_task_image_channels_hold_obstacles_and_targets():
     task = Task("t", ((2.0, 3.0),), (Obstacle(-2.0, 0.5, 1.0),))
-    xi = task_image(task)
-    assert xi.shape == (2, 64, 64)
-    assert xi[0].sum() == rasterize(task.obstacle_polygons).sum()
+    marks = task_image(task, FeatureSpec(target_channel="marks"))
+    assert marks.shape == (2, 64, 64)
+    assert marks[0].sum() == rasterize(task.obstacle_polygons).sum()
     i, j = int((10 - 3.0) / SPEC.pitch), int((2.0 + 5) / SPEC.pitch)
-    assert xi[1, i, j] == 1.0 and xi[1].sum() == 9  # a 3 x 3 square around the target pixel
+    assert marks[1, i, j] == 1.0 and marks[1].sum() == 9  # a 3 x 3 square around the target pixel
+    field = task_image(task)  # default: the smooth target field, peak 1 next to the target
+    assert np.array_equal(field[0], marks[0])
+    assert field[1].max() == pytest.approx(1.0, abs=0.01) and np.unravel_index(field[1].argmax(), (64, 64)) == (i, j)
+
+
+def test_the_target_field_is_the_nearest_targets_gaussian():
+    two = Task("t", ((-2.5, 3.0), (2.5, 3.0)))
+    one = Task("t", ((-2.5, 3.0),))
+    g2, g1 = features.target_field(two), features.target_field(one)
+    assert g2.max() <= 1.0
+    xc, zc = SPEC.centres
+    left = xc < 0
+    assert np.allclose(g2[:, left], g1[:, left])  # on the left half the left target is the nearest
 
 
 def test_reward_field_peaks_at_the_target_and_charges_C_far_away():
@@ -60,7 +73,9 @@ def test_reward_field_peaks_at_the_target_and_charges_C_far_away():
     i, j = np.unravel_index(np.argmax(rho), rho.shape)
     assert abs(xc[j]) < SPEC.pitch and abs(zc[i] - 5.0) < SPEC.pitch
     assert rho.max() == pytest.approx(1.0 - SPEC.cost, abs=0.01)
-    assert rho[-1, 0] == pytest.approx(-SPEC.cost, abs=1e-3)
+    far = np.exp(-((xc[0] - 0.0) ** 2 + (zc[-1] - 5.0) ** 2) / (2 * SPEC.sigma**2))  # the bottom-left pixel
+    assert rho[-1, 0] == pytest.approx(far - SPEC.cost, abs=1e-5)
+    assert (rho <= 1e-6).all()  # C = 1: no placement ever earns a positive reward
 
 
 def test_reward_is_the_inner_product_of_action_image_and_reward_field():

@@ -18,7 +18,7 @@ class ScaledAction(nn.Module):
         super().__init__()
         self.scale = nn.Parameter(torch.tensor(float(scale)))
 
-    def forward(self, state, action, task):
+    def forward(self, state, action, task, ends=None):
         return self.scale * action.float()
 
 
@@ -96,6 +96,8 @@ def test_refresh_never_offers_masked_candidates_to_the_argmax():
             "action_image": torch.zeros(1, 64, 64, dtype=torch.bool),
             "next_state": torch.zeros(1, 64, 64, dtype=torch.uint8),
             "next_params": params[None],
+            "next_ends": torch.zeros(1, 160, dtype=torch.bool),
+            "action_ends": torch.tensor([False]),
             "next_n": torch.tensor([2]),
             "task_index": torch.tensor([0]),
             "terminal": torch.tensor([False]),
@@ -107,7 +109,7 @@ def test_refresh_never_offers_masked_candidates_to_the_argmax():
     seen = []
 
     class Spy:
-        def next_actions(self, states, tasks, fields, candidates, chunk):
+        def next_actions(self, states, tasks, fields, candidates, chunk, ends=None):
             seen.extend(candidates)
             return [0 for _ in candidates]
 
@@ -124,3 +126,16 @@ def test_invalid_loss_parameters_are_rejected():
         SuccessorFeatureLoss(ScaledAction(), target_eval="double")
     with pytest.raises(ValueError, match="gamma"):
         SuccessorFeatureLoss(ScaledAction(), gamma=1.5)
+
+
+def test_actions_that_end_the_episode_have_no_future_in_the_network():
+    from bbrl.nets import SuccessorFeatures
+
+    net = SuccessorFeatures((4, 8), residual=True)
+    torch.nn.init.constant_(net.unet.head.bias, 0.7)  # a network that predicts future mass everywhere
+    state, task = torch.zeros(2, 64, 64), torch.zeros(2, 2, 64, 64)
+    action = torch.zeros(2, 64, 64, dtype=torch.bool)
+    action[:, 10, 10] = True
+    psi = net(state, action, task, ends=torch.tensor([True, False]))
+    assert torch.equal(psi[0], action[0].float())  # exactly phi(A)
+    assert psi[1].sum() > action[1].sum()

@@ -287,3 +287,24 @@ def test_block_leaning_on_a_steep_face_only_is_unstable_despite_scipy_nnls_bug()
     assert not stability.check(polys, margin=False).stable
     ctx = stability.StabilityContext(base)
     assert ctx.check_candidate(c.polygon[i]) == (False, "unstable")
+
+
+def test_contact_inset_rejects_a_block_on_the_tipping_limit_but_not_a_safe_one():
+    marginal = [sq(0, 0.5), sq(0.5, 1.5)]  # centroid exactly over the support's edge
+    safe = [sq(0, 0.5), sq(0.3, 1.5)]
+    assert stability.check(marginal, margin=False).stable
+    assert not stability.check(marginal, margin=False, inset=0.05).stable
+    assert stability.check(safe, margin=False, inset=0.05).stable
+    ctx = stability.StabilityContext(np.stack([sq(0, 0.5)]), inset=0.05)
+    assert ctx.check_candidate(sq(0.5, 1.5))[0] is False and ctx.check_candidate(sq(0.3, 1.5))[0] is True
+
+
+def test_candidate_k_sees_its_contact_with_placed_block_k():
+    # Regression: candidates and placed blocks were numbered from 0 alike, so candidate k's
+    # contact with block k was dropped as a "self-contact".
+    base = np.stack([sq(-2, 0.5), sq(2, 0.5)])
+    ctx = stability.StabilityContext(base)
+    cands = np.stack([sq(-2.2, 1.5), sq(2.2, 1.5)])  # candidate 0 on block 0, candidate 1 on block 1
+    ifs = ctx.candidate_interfaces(cands)
+    assert sorted(zip(ifs.a.tolist(), ifs.b.tolist(), strict=True)) == [(0, 0), (1, 1)]
+    assert ctx.check_candidates(cands)[0].tolist() == [True, True]

@@ -69,15 +69,17 @@ def check(
     tol: float = geo.EXACT_TOL,
     angle_tol_deg: float = 0.1,
     margin: bool = True,
+    inset: float = 0.0,
 ) -> StabilityResult:
     """Stability of an assembly of convex polygons (vertex lists ``[[x, z], ...]``, floor at z = 0).
 
     Raises :class:`InvalidAssemblyError` for invalid input (too few vertices, zero area,
-    non-convex, overlapping, below the floor, NaN). ``margin=False`` skips the margin LP.
+    non-convex, overlapping, below the floor, NaN). ``margin=False`` skips the margin LP;
+    ``inset`` > 0 shrinks every contact segment at both ends (a conservative contact model).
     """
     if isinstance(mu, bool) or not isinstance(mu, (int, float)) or not math.isfinite(mu) or mu < 0:
         raise InvalidAssemblyError(f"'mu' must be a nonnegative number, got {mu!r}")
     polys = validate_polygons(polygons, tol)
     if not polys:
         return StabilityResult(True, MARGIN_CAP if margin else 0.0, STABLE)
-    return solve(equilibrium_matrices(polys, float(mu), density, tol, angle_tol_deg), margin=margin)
+    return solve(equilibrium_matrices(polys, float(mu), density, tol, angle_tol_deg, inset=inset), margin=margin)

@@ -51,6 +51,7 @@ class StabilityContext:
     density: float = DEFAULT_DENSITY
     tol: float = geo.EXACT_TOL
     angle_tol_deg: float = 0.1
+    inset: float = 0.0  # shrink every contact segment at both ends (conservative contacts)
     n_solves: int = field(default=0, init=False)
     n_failures: int = field(default=0, init=False)
 
@@ -63,7 +64,7 @@ class StabilityContext:
         self._weights = self.density * geo.polygon_areas(polys) if n else np.zeros(0)
         floor = geo.floor_interfaces(polys, idx, self.tol, self.angle_tol_deg)
         pairs = geo.block_interfaces(polys, idx, polys, idx, self.tol, self.angle_tol_deg, upper_only=True)
-        self._ifaces = Interfaces.concat([floor, pairs])
+        self._ifaces = Interfaces.concat([floor, pairs]).inset(self.inset)
         self._component = components(n, pairs.a, pairs.b)
         self._A = interface_columns(self._ifaces, self._centroids, idx * 3, 3 * n, self.mu)
         self._cache: dict[tuple[int, ...], tuple[Array, Array, NDArray[np.int64]]] = {}
@@ -75,7 +76,9 @@ class StabilityContext:
         floor = geo.floor_interfaces(polys, ids, self.tol, self.angle_tol_deg)
         if n == 0:
             return floor
-        blocks = geo.block_interfaces(self.polygons, np.arange(n), polys, ids, self.tol, self.angle_tol_deg)
+        # Candidates get ids n.. while matching (block_interfaces drops pairs with equal ids), then 0..
+        blocks = geo.block_interfaces(self.polygons, np.arange(n), polys, ids + n, self.tol, self.angle_tol_deg)
+        blocks = Interfaces(blocks.a, blocks.b - n, blocks.p0, blocks.p1, blocks.normal)
         return Interfaces.concat([floor, blocks])
 
     def _component_system(self, touched: tuple[int, ...]) -> tuple[Array, Array, NDArray[np.int64]]:
@@ -106,6 +109,7 @@ class StabilityContext:
             return stable, statuses
         if ifaces is None:
             ifaces = self.candidate_interfaces(polys)
+        ifaces = ifaces.inset(self.inset)
         c_new = geo.polygon_centroids(polys)
         w_new = self.density * geo.polygon_areas(polys)
         r, p = contact_rays(ifaces, self.mu)

@@ -75,12 +75,17 @@ def equilibrium_matrices(
     tol: float = geo.EXACT_TOL,
     angle_tol_deg: float = 0.1,
     ifaces: Interfaces | None = None,
+    inset: float = 0.0,
 ) -> EquilibriumSystem:
-    """Assemble ``A``, ``w`` and ``h`` for counter-clockwise convex polygons (floor at z = 0)."""
+    """Assemble ``A``, ``w`` and ``h`` for counter-clockwise convex polygons (floor at z = 0).
+
+    ``inset`` > 0 shrinks every contact segment at both ends (:meth:`Interfaces.inset`).
+    """
     polys = list(polygons)
     n = len(polys)
     if ifaces is None:
         ifaces = geo.interfaces(polygons, tol, angle_tol_deg) if n else Interfaces.empty()
+    ifaces = ifaces.inset(inset)
     centroids = np.array([geo.polygon_centroid(p) for p in polys]).reshape(n, 2)
     weights = density * np.array([geo.polygon_area(p) for p in polys])
     A = interface_columns(ifaces, centroids, np.arange(n) * 3, 3 * n, mu)

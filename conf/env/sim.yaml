@@ -13,4 +13,5 @@ physics:
   angle_tol_deg: 0.1   # faces within this angle count as flush
   offsets: [-1.0, -0.5, 0.0, 0.5, 1.0]   # shifts along a support face (bbrl/placements.py)
   floor_step: 0.5      # floor grid x = -4.5, -4.0, ..., 4.5
+  contact_inset: 0.0   # > 0 shrinks contacts at both ends: rejects structures on the tipping limit
 k_max: 160             # candidate slots; a state with more feasible placements raises, never truncates
