@@ -123,7 +123,8 @@ def _collapse_kind(info: dict[str, object]) -> str:
 def summarize_deploy(results: list[EpisodeResult], replans: list[int | None] | None = None) -> dict[str, object]:
     """Per task: trials, successes, outcomes, mean/max placement offset (block units = normalised by block size).
 
-    ``replans``: per episode, how often a planner replanned because the observed state left its plan.
+    ``replans``: per episode, how many plans a planner made (the first one included): it plans again whenever
+    the observed state leaves its plan.
     ``collapse_kinds``: per episode that ended in a collapse, see :func:`_collapse_kind`.
     """
     per_task: dict[str, dict[str, object]] = {}
@@ -213,7 +214,7 @@ def _run_one(env, policy: _TimedPolicy, i: int, task, trial: int, cfg: DictConfi
         steps_file.write(json.dumps(line) + "\n")
         steps_file.flush()
         if recorder is not None:
-            recorder.log_outcome(len(done), f"{ERROR} ({type(exc).__name__}: {exc})", False, len(done))
+            recorder.log_outcome(len(done), f"{ERROR} ({type(exc).__name__}: {exc})", False, len(env.assembly))
         r = EpisodeResult(task.name, i, False, len(env.assembly), sum(s.reward for s in done), 0.0, ERROR, done,
                           time.perf_counter() - t0)  # fmt: skip
     finally:

@@ -5,6 +5,7 @@ For a transition ``(S, A, S', T)``::
     A'  = argmax_{A' ∈ A(S')} ⟨Ψθ̄(S', A', T), ρ(T)⟩          (target network θ̄, feasible A' only)
     Y   = φ(A) + γ Ψ_eval(S', A', T)     if S' is not terminal
     Y   = φ(A)                           otherwise
+    (n-step: Y = Σ_{k<n} γ^k φ(A_{t+k}) + γ^n Ψ_eval(S_{t+n}, A', T), batch keys ``target_image``, ``discount``)
     L(θ) = mean over the batch and the image of (Y - Ψθ(S, A, T))²
          (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), ρ(T)⟩², ``loss_q``, optional)
 
@@ -66,6 +67,8 @@ class SuccessorFeatureLoss(LossModule):
         next_action_ends: str = "next_action_ends"
         terminal: str = "terminal"
         reward_field: str = "reward_field"
+        target_image: str = "target_image"
+        discount: str = "discount"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -103,7 +106,12 @@ class SuccessorFeatureLoss(LossModule):
                                        tensordict.get(k.next_action_image), task,
                                        tensordict.get(k.next_action_ends, None))  # fmt: skip
             live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None]
-            target = action.float() + self.gamma * live * psi_next
+            # n-step targets (replay's target_image, discount); one-step: φ(A) and γ.
+            head = tensordict.get(k.target_image, None)
+            head = action.float() if head is None else head.float()
+            discount = tensordict.get(k.discount, None)
+            discount = self.gamma if discount is None else discount.reshape(-1, 1, 1)
+            target = head + discount * live * psi_next
         loss = torch.nn.functional.mse_loss(psi, target)
         out = {}
         if self.q_weight > 0:

@@ -7,6 +7,8 @@ key                 dtype / shape            bytes
 ==================  =======================  ==========
 state               uint8 (d, d)             4096
 action_image        bool (d, d)              4096
+target_image        float16 (d, d)           8192
+discount            float32 ()               4
 next_state          uint8 (d, d)             4096
 next_params         float32 (K, 4)           2560
 next_ends           bool (K,)                160
@@ -16,7 +18,8 @@ task_index          int64 ()                 8
 terminal, reward    bool (), float32 ()      5
 ==================  =======================  ==========
 
-(``d = 64``, ``K = k_max = 160``: 15.0 kB a transition.) The next state's candidate set is
+(``d = 64``, ``K = k_max = 160``: 23.2 kB a transition.) ``target_image`` and ``discount``
+hold the n-step part of the target (``φ(A)`` and ``γ`` for the one-step target). The next state's candidate set is
 kept as placement parameters and rasterised only when ``A'`` must be recomputed, instead of
 ``K`` images (655 kB as bool). Task images and reward fields are looked up by
 ``task_index``; ``*_ends`` say whether an action surely ends the episode (the env's
@@ -45,39 +48,56 @@ FIELDS = ("state", "action_image", "action_ends", "next_state", "next_params", "
           "terminal", "reward")  # fmt: skip
 
 
-def compact(transitions: list[TensorDictBase]) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
+def compact(
+    transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9
+) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
     """Stored form of one episode's env transitions, and ``φ(A')`` (and its ``ends``) of the rollout's greedy choices.
 
     ``transitions[t]`` is the env tensordict of step ``t`` (root and ``next``), as kept by
-    :func:`bbrl.rollout.run_episode`; step ``t + 1``'s ``greedy_action`` is the greedy
-    choice at step ``t``'s next state. The last step's next state is terminal.
+    :func:`bbrl.rollout.run_episode`. With ``n_step = m`` a transition bootstraps from the
+    state ``m`` steps later (or the episode's end, if sooner): ``target_image`` is
+    ``Σ_{k<m} γ^k φ(A_{t+k})``, ``discount`` is ``γ^m`` and the ``next_*`` fields describe
+    ``S_{t+m}``; ``n_step = 1`` is Algorithm 1's one-step target. Step ``t + m``'s
+    ``greedy_action`` is the rollout's greedy choice at ``S_{t+m}``.
     """
     n = len(transitions)
     td = torch.stack(transitions)
     action = td["action"].reshape(n)
     cands = td["candidates"]
     rows = torch.arange(n)
+    acts = cands[rows, action]
+    m = torch.clamp(n - rows, max=int(n_step))  # steps until the bootstrap state
+    last = rows + m - 1  # the step whose "next" is the bootstrap state
+    weights = torch.zeros(n, n)
+    for t in range(n):
+        for k in range(int(m[t])):
+            weights[t, t + k] = gamma**k
+    target = torch.einsum("ts,sij->tij", weights, acts.float())
     out = TensorDict(
         {
             "state": td["state"].round().clamp(0, 255).to(torch.uint8),
-            "action_image": cands[rows, action],
+            "action_image": acts,
             "action_ends": td["candidate_ends"][rows, action],
-            "next_state": td["next", "state"].round().clamp(0, 255).to(torch.uint8),
-            "next_params": td["next", "candidate_params"].float(),
-            "next_ends": td["next", "candidate_ends"],
-            "next_n": td["next", "action_mask"].sum(-1).reshape(n),
+            "target_image": target.to(torch.float16),
+            "discount": torch.tensor([gamma ** int(k) for k in m], dtype=torch.float32),
+            "next_state": td["next", "state"][last].round().clamp(0, 255).to(torch.uint8),
+            "next_params": td["next", "candidate_params"][last].float(),
+            "next_ends": td["next", "candidate_ends"][last],
+            "next_n": td["next", "action_mask"][last].sum(-1).reshape(n),
             "task_index": td["task_index"].reshape(n),
-            "terminal": td["next", "done"].reshape(n),
+            "terminal": td["next", "done"][last].reshape(n),
             "reward": td["next", "reward"].reshape(n),
         },
         batch_size=[n],
     )
     greedy_next = torch.zeros((n, *cands.shape[-2:]), dtype=torch.bool)
     greedy_ends = torch.zeros(n, dtype=torch.bool)
-    if n > 1 and "greedy_action" in td.keys():
-        g = td["greedy_action"].reshape(n)[1:]
-        greedy_next[:-1] = cands[rows[1:], g]
-        greedy_ends[:-1] = td["candidate_ends"][rows[1:], g]
+    if "greedy_action" in td.keys():
+        g = td["greedy_action"].reshape(n)
+        has = last + 1 < n
+        nxt = (last + 1)[has]
+        greedy_next[has] = cands[nxt, g[nxt]]
+        greedy_ends[has] = td["candidate_ends"][nxt, g[nxt]]
     return out, greedy_next, greedy_ends
 
 
@@ -92,8 +112,11 @@ def _key(state: torch.Tensor, params: torch.Tensor, n: int, task: int) -> bytes:
 class TransitionReplay:
     """Uniform replay of compact transitions with the ``A'`` cache (see the module docstring)."""
 
-    def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0) -> None:
+    def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0, n_step: int = 1,
+                 gamma: float = 0.9) -> None:  # fmt: skip
         self.capacity = int(capacity)
+        self.n_step = int(n_step)
+        self.gamma = float(gamma)
         self.spec = spec
         self.generator = torch.Generator().manual_seed(int(seed))
         self.buffer = TensorDictReplayBuffer(
@@ -113,13 +136,14 @@ class TransitionReplay:
         """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``."""
         if not transitions:
             return torch.zeros(0, dtype=torch.int64)
-        data, greedy_next, greedy_ends = compact(transitions)
+        data, greedy_next, greedy_ends = compact(transitions, self.n_step, self.gamma)
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends
-        # The last transition's S' has no rollout choice: fine when terminal, else recompute later.
-        known = torch.ones(len(idx), dtype=torch.bool)
-        known[-1] = bool(data["terminal"][-1])
+        # A transition whose bootstrap state has no rollout choice (the episode was cut short
+        # there) is recomputed when sampled; a terminal one needs none.
+        known = data["terminal"].clone()
+        known |= greedy_next.flatten(1).any(1)
         self.cache_version[idx] = torch.where(known, version, -1)
         return idx
 
@@ -170,6 +194,8 @@ class TransitionReplay:
                 "state": batch["state"].float(),
                 "action_image": batch["action_image"],
                 "action_ends": batch["action_ends"],
+                "target_image": batch["target_image"].float(),
+                "discount": batch["discount"],
                 "task": task_images[batch["task_index"]],
                 "next_state": batch["next_state"].float(),
                 "next_action_image": self.next_action[index],
@@ -198,5 +224,8 @@ class TransitionReplay:
         self.next_action_ends.copy_(state["next_action_ends"])
         self.cache_version.copy_(state["cache_version"])
         self.generator.set_state(state["generator"])
+        # torchrl's load_state_dict gives the buffer a new generator: share ours again, so that
+        # buffer sampling and working-set draws stay one random stream, as in an uninterrupted run.
+        self.buffer.set_rng(self.generator)
         self.recomputed = int(state["recomputed"])
         self.candidates_evaluated = int(state["candidates_evaluated"])

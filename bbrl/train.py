@@ -113,7 +113,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                                        q_weight=float(a.q_loss_weight))  # fmt: skip
     target_updater = HardUpdate(loss_module, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=float(a.lr))
-    replay = TransitionReplay(int(cfg.buffer.capacity), int(a.batch_size), spec, seed=int(cfg.seed))
+    replay = TransitionReplay(int(cfg.buffer.capacity), int(a.batch_size), spec, seed=int(cfg.seed),
+                              n_step=int(a.n_step), gamma=float(a.gamma))  # fmt: skip
     policy = SuccessorFeaturePolicy(
         net, epsilon=float(a.epsilon_start), seed=int(cfg.seed), chunk=int(a.candidate_chunk)
     )

@@ -32,6 +32,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from bbrl import geometry as geo
 from bbrl.backend import ABORTED, PLACED, Backend, Execution
@@ -66,7 +67,8 @@ class RobotBackend(Backend):
         frames_dir: save every frame as ``episodeEEEE_stepSS.png`` there (``None``: no files).
         max_pick_retries: pick attempts after the first before the step is aborted.
         first_marker_id: the marker id of an episode's first block (the next ones count up).
-        keep_frame: put the frame (ndarray) in ``info["frame"]`` for a recorder.
+        keep_frame: put the frame (ndarray) in ``info["frame"]`` for a recorder, with the observed blocks
+            drawn over it (:func:`annotate`; the file in ``frames_dir`` stays raw).
     """
 
     def __init__(
@@ -283,5 +285,27 @@ class RobotBackend(Backend):
         )
         if report.collapsed:
             log.warning("collapse after placing marker %d: %s", marker_id, report.reason)
+        if info.get("frame") is not None and observation is not None:
+            info["frame"] = annotate(info["frame"], observation, observed, missed, report.collapsed)
         blocks = tuple(observed[i] for i in self._ids)
-        return Execution(blocks, executed, PLACED, info)
+        return Execution(blocks, executed, PLACED, info, collapsed=bool(info.get("collapse", False)))
+
+
+def annotate(
+    frame: np.ndarray, observation: Observation, observed: dict[int, Block], missed: list[int], collapsed: bool
+) -> np.ndarray:
+    """A copy of ``frame`` (BGR) with the observed blocks drawn over it through the fitted plane → image homography.
+
+    Green: seen where drawn; orange: marker missed, drawn at its last known pose; red: everything after a collapse.
+    The frame saved to ``frames_dir`` stays raw, so perception can be run on it again.
+    """
+    out = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR) if frame.ndim == 2 else frame.copy()
+    for i, block in observed.items():
+        colour = (40, 40, 230) if collapsed else (0, 160, 255) if i in missed else (60, 200, 60)
+        px = observation.calibration.to_image(block.polygon)
+        cv2.polylines(out, [np.round(px * 16).astype(np.int32)], True, colour, 2, cv2.LINE_AA, shift=4)
+        c = px.mean(0)
+        cv2.putText(
+            out, str(i), (int(c[0]) + 12, int(c[1]) - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 2, cv2.LINE_AA
+        )
+    return out

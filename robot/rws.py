@@ -203,6 +203,7 @@ class RwsDriver(Driver):
         deadline = time.monotonic() + self.command_timeout_s
         while not _parse_bool(self.client.read("bDone")):
             if time.monotonic() >= deadline:
+                self._ready = False  # the next command checks that RAPID runs again before it writes anything
                 try:
                     self.client.stop()
                     what = "RAPID execution was stopped"

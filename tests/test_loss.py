@@ -139,3 +139,53 @@ def test_actions_that_end_the_episode_have_no_future_in_the_network():
     psi = net(state, action, task, ends=torch.tensor([True, False]))
     assert torch.equal(psi[0], action[0].float())  # exactly phi(A)
     assert psi[1].sum() > action[1].sum()
+
+
+def fake_episode(n, d=4, k=3):
+    """An episode of n steps on 4x4 images: action t lights pixel (0, t); the last step ends it."""
+    steps = []
+    for t in range(n):
+        cands = torch.zeros((k, d, d), dtype=torch.bool)
+        cands[0, 0, t] = True
+        nxt = TensorDict(
+            {
+                "state": torch.full((d, d), float(t + 1)),
+                "candidate_params": torch.full((k, 4), float(t + 1), dtype=torch.float64),
+                "candidate_ends": torch.zeros(k, dtype=torch.bool),
+                "action_mask": torch.tensor([True, True, False]),
+                "done": torch.tensor([t == n - 1]),
+                "reward": torch.tensor([-1.0]),
+            },
+            batch_size=[],
+        )
+        steps.append(
+            TensorDict(
+                {
+                    "state": torch.full((d, d), float(t)),
+                    "candidates": cands,
+                    "candidate_ends": torch.zeros(k, dtype=torch.bool),
+                    "action": torch.tensor(0),
+                    "greedy_action": torch.tensor(1),
+                    "task_index": torch.tensor([0]),
+                    "next": nxt,
+                },
+                batch_size=[],
+            )
+        )
+    return steps
+
+
+def test_n_step_targets_sum_the_discounted_actions_and_bootstrap_n_steps_later():
+    from bbrl.replay import compact
+
+    g = 0.5
+    data, greedy_next, _ = compact(fake_episode(3), n_step=2, gamma=g)
+    t0 = data["target_image"][0].float()
+    assert t0[0, 0] == 1.0 and t0[0, 1] == g and t0.sum() == 1 + g  # φ(A0) + γ φ(A1)
+    assert data["discount"].tolist() == [g**2, g**2, g]  # the last step has only one step left
+    assert data["next_state"][0, 0, 0] == 2 and data["next_state"][1, 0, 0] == 3  # S_{t+2}, S_3 at the end
+    assert data["terminal"].tolist() == [False, True, True]
+    assert greedy_next[0].sum() == 0  # greedy choice at S_2 is candidate 1, which is empty here
+    one, _, _ = compact(fake_episode(3), n_step=1, gamma=g)
+    assert torch.equal(one["target_image"].float(), one["action_image"].float())
+    assert one["discount"].tolist() == [g, g, g]

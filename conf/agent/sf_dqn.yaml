@@ -10,6 +10,7 @@ n_optim_iter: 30            # Adam steps per policy iteration
 working_set: 256            # per policy iteration: minibatches from this many uniformly drawn transitions, A' computed once (0: per batch)
 target_eval: online         # Psi(S', A') by the online network (Algorithm 1) or "target" (DQN)
 q_loss_weight: 0.01         # + weight * <Psi - Y, rho>^2 (not in the paper; 0 for the image loss alone)
+n_step: 1                   # bootstrap n steps ahead (1: Algorithm 1's one-step target)
 epsilon_start: 0.2          # epsilon-greedy data collection (0: greedy rollouts, as Algorithm 1 prints)
 epsilon_end: 0.0
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes

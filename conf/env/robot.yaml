@@ -22,3 +22,6 @@ backend:
 physics:
   tol: 0.03          # observed states are noisy: contact tolerance in block units
   angle_tol_deg: 3.0
+# Observed (noisy) states break the coincidences that merge placements of an exact state, so they
+# have more feasible placements (t07 with 8 observed blocks: 164); a state with more still raises.
+k_max: 256

@@ -75,7 +75,8 @@ def _handler(ctrl: FakeController) -> type[BaseHTTPRequestHandler]:
             if self.headers.get("Authorization") != expected_auth:
                 return self._reply(401, {"status": {"code": -1, "msg": "unauthorized"}})
             if req.path == "/rw/rapid/execution":
-                return self._reply(200, {"state": [{"_type": "rap-execution", "ctrlexecstate": "running"}]})
+                state = "stopped" if ctrl.stopped else "running"
+                return self._reply(200, {"state": [{"_type": "rap-execution", "ctrlexecstate": state}]})
             if req.path == "/logout":
                 return self._reply(204)
             if req.path.startswith(SYMBOL_PREFIX) and req.path.endswith("/data"):

@@ -179,3 +179,27 @@ def test_hydra_configs_instantiate_the_backend_from_plain_arguments(robot, monke
 def test_bbrl_never_imports_robot():
     for path in (ROOT / "bbrl").rglob("*.py"):
         assert not re.search(r"^\s*(from|import)\s+robot\b", path.read_text(), re.M), path
+
+
+def test_recorder_frame_shows_the_observed_blocks_where_the_camera_sees_them_and_the_saved_frame_stays_raw(tmp_path):
+    task = task_by_name("t01")
+    driver = SimDriver(seed=0)
+    camera = SyntheticCamera(seed=1)
+    backend = RobotBackend(driver, camera, frames_dir=tmp_path)
+    ex = _run(backend, task, [Block("square", Pose(0.0, 0.5))])[0]
+    raw = cv2.imread(ex.info["frame_path"])
+    shown = ex.info["frame"]
+    assert raw.shape == shown.shape
+    true_px = camera.plane_to_image  # the camera's true homography, not the one perception fitted
+    corners = cv2.perspectiveTransform(driver.true_block(0).polygon.reshape(-1, 1, 2), true_px)[:, 0]
+    for a, b in zip(corners, np.roll(corners, -1, 0), strict=True):
+        x, y = np.round((a + b) / 2).astype(int)  # the middle of each edge of the block's outline
+        blue, green, red = (int(c) for c in shown[y, x])
+        assert green > 150 and blue < 130 and red < 130, (x, y, shown[y, x])
+        assert not (raw[y, x].astype(int) - shown[y, x].astype(int) == 0).all()
+    # Away from the outline the recorder's frame is the raw frame.
+    mask = np.zeros(raw.shape[:2], np.uint8)
+    cv2.polylines(mask, [np.round(corners).astype(np.int32)], True, 255, 12)
+    cv2.rectangle(mask, tuple(np.round(corners.min(0)).astype(int)), tuple(np.round(corners.max(0) + 40).astype(int)),
+                  255, -1)  # fmt: skip
+    assert (raw[mask == 0] == shown[mask == 0]).all()

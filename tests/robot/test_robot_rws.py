@@ -102,6 +102,18 @@ def test_timeout_stops_rapid_and_raises(fake_rws):
     assert len(stop) == 1 and stop[0].form == {"stopmode": ["stop"], "usetsp": ["normal"]}
 
 
+def test_after_a_timeout_the_next_command_fails_fast_while_rapid_is_stopped(fake_rws):
+    ctrl, conn = fake_rws
+    ctrl.auto_done = False
+    d = _driver(conn, command_timeout_s=0.3)
+    with pytest.raises(RwsTimeout):
+        d.home()
+    n_requests = len(ctrl.requests)
+    with pytest.raises(RwsError, match="RAPID execution is 'stopped'"):
+        d.home()  # without the check it would write nCmd to a stopped program and wait out another timeout
+    assert [r.path for r in ctrl.requests[n_requests:]] == ["/rw/rapid/execution"]
+
+
 def test_driver_that_is_not_live_refuses_to_move_and_sends_nothing(fake_rws):
     ctrl, conn = fake_rws
     d = RwsDriver(**conn)  # live defaults to False
