@@ -115,6 +115,8 @@ class AssemblyEnv(EnvBase):
         self.assembly = Assembly(self.tasks[0])
         self.feasible: FeasibleSet | None = None
         self.last_execution: Execution | None = None
+        #: Why the last step ended as a collapse: "backend" (the backend saw it), "invalid", "unstable".
+        self.last_collapse_reason: str | None = None
         self._state_img = np.zeros((feature_spec.size, feature_spec.size), np.float32)
         self._cand_imgs = np.zeros((0, feature_spec.size, feature_spec.size), bool)
         #: Seconds spent in the last step: feasible-set computation, rasterising, building tensors.
@@ -202,12 +204,15 @@ class AssemblyEnv(EnvBase):
             self._state_img = features.state_image(Assembly(task, ex.blocks).polygons, self.feature_spec)
         reward = float(features.rewards(img[None], self._reward_fields[self.task_index])[0])
         self.assembly = Assembly(task, ex.blocks)
-        if ex.collapsed or (not exact and not self._observed_state_holds()):
+        self.last_collapse_reason = "backend" if ex.collapsed else None
+        if not exact and not ex.collapsed:
+            self.last_collapse_reason = self._observed_state_problem()
+        if self.last_collapse_reason is not None:
             self.feasible = FeasibleSet(self.feasible.candidates.subset(np.zeros(0, np.int64)), 0, 0, 0)
             self._cand_imgs = self._cand_imgs[:0]
             return self._finish(reward, COLLAPSE, terminated=True)
         self._update_feasible()
-        if self.assembly.solved(self.physics.tol):
+        if self.assembly.solved():  # a target must lie in or on a block: no contact tolerance here
             return self._finish(reward, SOLVED, terminated=True)
         if len(self.feasible) == 0:
             return self._finish(reward, DEAD_END, terminated=True)
@@ -216,10 +221,14 @@ class AssemblyEnv(EnvBase):
         return self._finish(reward, RUNNING)
 
     # ------------------------------------------------------------------ helpers
-    def _observed_state_holds(self) -> bool:
-        """Whether an observed (non-exact) assembly is valid and stable under the env's tolerances."""
+    def _observed_state_problem(self) -> str | None:
+        """Why an observed (non-exact) assembly cannot go on: ``"invalid"``, ``"unstable"``, or ``None``."""
         a = self.assembly
-        return a.is_valid(self.physics) and a.stability(self.physics, margin=False).stable
+        if not a.is_valid(self.physics):
+            return "invalid"  # out of the space, overlapping, or touching an obstacle
+        if not a.stability(self.physics, margin=False).stable:
+            return "unstable"
+        return None
 
     def _update_feasible(self) -> None:
         t0 = time.perf_counter()
@@ -240,10 +249,10 @@ class AssemblyEnv(EnvBase):
         task = self.assembly.task
         if len(self.assembly) + 1 >= task.max_blocks:
             return np.ones(len(polygons), bool)
-        missing = task.target_array[~self.assembly.reached(self.physics.tol)]
+        missing = task.target_array[~self.assembly.reached()]
         if len(missing) == 0:
             return np.ones(len(polygons), bool)
-        return geo.contains_points(polygons, missing, self.physics.tol).all(1)
+        return geo.contains_points(polygons, missing).all(1)
 
     def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
         out = self._observation(outcome)
@@ -280,7 +289,7 @@ class AssemblyEnv(EnvBase):
         blocks = torch.zeros((b, 4), dtype=torch.float64)
         nb = len(self.assembly)
         blocks[:nb] = torch.from_numpy(block_params(self.assembly.blocks)[:b])
-        reached = int(self.assembly.reached(self.physics.tol).sum())
+        reached = int(self.assembly.reached().sum())
         task = self.tasks[self.task_index]
         out = TensorDict(
             {

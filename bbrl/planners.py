@@ -79,12 +79,30 @@ class BeamPolicy(_RowPolicy):
 
     in_keys: list = ["action_mask", "candidate_params", "blocks", "n_blocks", "task_index"]
 
-    def __init__(self, tasks: list[Task], physics: Physics = Physics(), width: int = 128, match_tol: float = 1e-4):
+    in_keys: list = [
+        "action_mask",
+        "candidate_params",
+        "blocks",
+        "n_blocks",
+        "task_index",
+        "candidates",
+        "reward_field",
+    ]
+
+    def __init__(
+        self,
+        tasks: list[Task],
+        physics: Physics = Physics(),
+        width: int = 128,
+        match_tol: float = 1e-4,
+        match_angle_deg: float = 0.01,
+    ):
         super().__init__()
         self.tasks = list(tasks)
         self.physics = physics
         self.width = width
         self.match_tol = match_tol
+        self.match_angle_deg = match_angle_deg
         self._plans: dict[int, tuple[Block, ...]] = {}
         self.replans = 0
 
@@ -92,7 +110,8 @@ class BeamPolicy(_RowPolicy):
         """The plan for ``state`` (whole assembly, state's blocks first); cached while the state follows it."""
         plan = self._plans.get(task_index)
         n = len(state)
-        if plan is None or len(plan) <= n or not _same_blocks(plan[:n], state.blocks, self.match_tol):
+        if plan is None or len(plan) <= n or not _same_blocks(plan[:n], state.blocks, self.match_tol,
+                                                               self.match_angle_deg):  # fmt: skip
             r = best_plan(state.task, self.physics, width=self.width, start=state)
             if not r.solved:  # fall back to the widest reach we can: keep the state, greedy next step
                 plan = state.blocks
@@ -110,8 +129,8 @@ class BeamPolicy(_RowPolicy):
         params = td.get("candidate_params")[torch.as_tensor(idx)].cpu().numpy()
         for attempt in range(2):
             plan = self.plan(t, state)
-            if len(plan) <= n:  # no plan reaches the targets from here: take the first feasible placement
-                return int(idx[0])
+            if len(plan) <= n:  # no plan reaches the targets from here: the best immediate reward
+                return GreedyPolicy().choose(td)
             best, dist = _nearest(params, plan[n])
             if dist <= max(self.match_tol, 1e-6) or attempt == 1:
                 return int(idx[best])
@@ -131,7 +150,7 @@ def _nearest(params: np.ndarray, block: Block) -> tuple[int, float]:
     return best, float(d[best])
 
 
-def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float) -> bool:
+def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float, angle_deg: float) -> bool:
     if len(a) != len(b):
         return False
     for x, y in zip(a, b, strict=True):
@@ -139,6 +158,8 @@ def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float) -> bool
             return False
         if abs(x.pose.x - y.pose.x) > tol or abs(x.pose.z - y.pose.z) > tol:
             return False
-        if abs(((x.pose.theta - y.pose.theta + 180.0) % 360.0) - 180.0) > 1e-2:
+        sym = 90.0 if x.shape == "square" else 360.0  # a square turned by 90 degrees is the same block
+        d = abs(((x.pose.theta - y.pose.theta + sym / 2) % sym) - sym / 2)
+        if d > angle_deg:
             return False
     return True

@@ -11,8 +11,9 @@ Entities (open a file with ``rerun FILE.rrd``):
   (column 5) when a learned policy provides it;
 * ``plots/reward``, ``plots/return``, ``plots/q_values`` (a bar chart over the feasible
   candidates), ``plots/chosen_q``;
-* ``camera/image`` and ``camera/detected`` (the robot backend's frame and the detected
-  blocks) when the backend reports them;
+* ``camera/image`` (the robot backend's frame, with the detections drawn on it by the
+  backend) and ``camera/detected`` (the observed blocks, in the scene frame above) when the
+  backend reports them;
 * ``log`` — the outcome and any per-step messages.
 """
 
@@ -121,7 +122,11 @@ class EpisodeRecorder:
             rec.log("plots/q_values", rr.BarChart(np.asarray(q_values, np.float64)))
             rec.log("plots/chosen_q", rr.Scalars(float(np.max(q_values))))
         if camera is not None:
-            rec.log("camera/image", rr.Image(camera))
+            # OpenCV frames are BGR (colour) or single-channel.
+            image = (
+                rr.Image(camera, color_model="BGR") if camera.ndim == 3 and camera.shape[2] == 3 else rr.Image(camera)
+            )
+            rec.log("camera/image", image)
         if detected is not None:
             strips = [_to_scene(_closed(b.polygon)) for b in detected]
             rec.log("camera/detected", rr.LineStrips2D(strips, colors=[[240, 200, 40]], radii=2.0))

@@ -151,8 +151,9 @@ def run_episode(
             n_candidates=int(td["action_mask"].sum()),
             q_chosen=float(q[action]) if q is not None else None,
             seconds=time.perf_counter() - ts,
-            info=_plain(ex.info) if ex is not None else {},
-        )
+            info={**(_plain(ex.info) if ex is not None else {}),
+                  **({"env_collapse": env.last_collapse_reason} if env.last_collapse_reason else {})},
+        )  # fmt: skip
         steps.append(rec)
         ret += reward
         disc += gamma**step * reward
