@@ -186,5 +186,19 @@ def backend_from(cfg: DictConfig):
     return instantiate(cfg.env.backend, _convert_="all")
 
 
+def env_from(cfg: DictConfig, tasks: list[Task] | None = None):
+    """The :class:`bbrl.env.AssemblyEnv` a config describes (its tasks unless ``tasks`` is given)."""
+    from bbrl.env import AssemblyEnv
+
+    return AssemblyEnv(
+        tasks if tasks is not None else tasks_from(cfg.tasks),
+        backend=backend_from(cfg),
+        physics=physics_from(cfg.env.physics),
+        feature_spec=features_from(cfg.features),
+        k_max=int(cfg.env.k_max),
+        seed=int(cfg.seed),
+    )
+
+
 def resolved_yaml(cfg: DictConfig) -> str:
     return OmegaConf.to_yaml(cfg, resolve=True)

@@ -53,14 +53,7 @@ def make_policy(
 
 
 def make_env(cfg: DictConfig, tasks: list[Task]) -> AssemblyEnv:
-    return AssemblyEnv(
-        tasks,
-        backend=config.backend_from(cfg),
-        physics=config.physics_from(cfg.env.physics),
-        feature_spec=config.features_from(cfg.features),
-        k_max=int(cfg.env.k_max),
-        seed=int(cfg.seed),
-    )
+    return config.env_from(cfg, tasks)
 
 
 def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:

@@ -119,9 +119,8 @@ class TransitionReplay:
         self.gamma = float(gamma)
         self.spec = spec
         self.generator = torch.Generator().manual_seed(int(seed))
-        self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(self.capacity), batch_size=int(batch_size), generator=self.generator
-        )
+        self.batch_size = int(batch_size)
+        self.buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(self.capacity), generator=self.generator)
         d = spec.size
         self.next_action = torch.zeros((self.capacity, d, d), dtype=torch.bool)
         self.next_action_ends = torch.zeros(self.capacity, dtype=torch.bool)
@@ -147,8 +146,9 @@ class TransitionReplay:
         self.cache_version[idx] = torch.where(known, version, -1)
         return idx
 
-    def sample(self) -> TensorDictBase:
-        return self.buffer.sample()
+    def sample(self, size: int | None = None) -> TensorDictBase:
+        """A uniform sample (with replacement) of ``size`` transitions (default: the batch size)."""
+        return self.buffer.sample(self.batch_size if size is None else int(size))
 
     def refresh(self, batch: TensorDictBase, loss, version: int, task_images: torch.Tensor,
                 reward_fields: torch.Tensor, chunk: int = 256) -> int:  # fmt: skip

@@ -50,18 +50,6 @@ def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> f
     return start + frac * (end - start)
 
 
-def make_env(cfg: DictConfig) -> AssemblyEnv:
-    tasks = config.tasks_from(cfg.tasks)
-    return AssemblyEnv(
-        tasks,
-        backend=config.backend_from(cfg),
-        physics=config.physics_from(cfg.env.physics),
-        feature_spec=config.features_from(cfg.features),
-        k_max=int(cfg.env.k_max),
-        seed=int(cfg.seed),
-    )
-
-
 def _rng_state(env: AssemblyEnv, policy: SuccessorFeaturePolicy) -> dict:
     backend_rng = getattr(env.backend, "_rng", None)
     return {
@@ -104,7 +92,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     device = torch.device(cfg.device)
 
     # Initialize replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4).
-    env = make_env(cfg)
+    env = config.env_from(cfg)
     tasks = env.tasks
     spec = env.feature_spec
     net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
@@ -170,7 +158,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             if working_set > 0:
                 # A' depends only on the target network, fixed for this policy iteration: draw the
                 # iteration's samples from one uniform working set and compute its A' once.
-                pool = replay.buffer.sample(working_set)
+                pool = replay.sample(working_set)
                 ts = time.perf_counter()
                 n_recomputed += replay.refresh(pool, loss_module, target_version, task_images, reward_fields,
                                                int(a.candidate_chunk))  # fmt: skip

@@ -1,18 +1,18 @@
 # Successor-feature DQN (Algorithm 1). Paper values: episodes (M) 50, gamma 0.9, lr 5e-4.
-widths: [8, 16, 32]         # U-Net encoder widths (3 levels); 16-32-64 costs 3x more per candidate (see README)
+widths: [8, 16, 32, 64]     # U-Net encoder widths (4 levels, 3 poolings); reasoning in the README
 residual: true              # Psi = phi(A) + U-Net output: the network learns only the future part
 gamma: 0.9
 lr: 5.0e-4
 batch_size: 32              # B
 episodes: 50                # M
 n_policy_iter: 2            # target-network updates per episode
-n_optim_iter: 30            # Adam steps per policy iteration
+n_optim_iter: 100           # Adam steps per policy iteration
 working_set: 256            # per policy iteration: minibatches from this many uniformly drawn transitions, A' computed once (0: per batch)
 target_eval: online         # Psi(S', A') by the online network (Algorithm 1) or "target" (DQN)
 q_loss_weight: 0.01         # + weight * <Psi - Y, rho>^2 (not in the paper; 0 for the image loss alone)
-n_step: 1                   # bootstrap n steps ahead (1: Algorithm 1's one-step target)
-epsilon_start: 0.2          # epsilon-greedy data collection (0: greedy rollouts, as Algorithm 1 prints)
-epsilon_end: 0.0
+n_step: 5                   # bootstrap n steps ahead (1: Algorithm 1's one-step target)
+epsilon_start: 0.5          # epsilon-greedy data collection (0: greedy rollouts, as Algorithm 1 prints)
+epsilon_end: 0.05
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes
 bf16: true                  # bf16 autocast + channels-last on CPU (about 4x faster on AMX/AVX512-bf16 cores)
 grad_clip: 10.0
