@@ -171,6 +171,44 @@ def bench_env(episodes_per_task: int, seed: int) -> None:
               f"{np.median(a[:, 2]):7.2f} {np.median(a[:, 3]):8.2f}")  # fmt: skip
 
 
+def bench_policy(repeats: int) -> None:
+    """U-Net cost: inference per candidate and one Adam step (B = 32), for widths and precisions."""
+    import torch
+    from tensordict import TensorDict
+
+    from bbrl.loss import SuccessorFeatureLoss
+    from bbrl.nets import SuccessorFeatures
+
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'widths':>16s} {'precision':>10s} {'ms/candidate':>13s} {'ms/Adam step (B=32)':>20s}")
+    g = torch.Generator().manual_seed(0)
+    for widths in [(8, 16, 32, 64), (8, 16, 32), (16, 32, 64)]:
+        for bf16 in (True, False):
+            net = SuccessorFeatures(widths, bf16=bf16)
+            x = torch.rand(128, 64, 64, generator=g)
+            a = torch.rand(128, 64, 64, generator=g) > 0.9
+            t = torch.rand(128, 2, 64, 64, generator=g)
+            with torch.no_grad():
+                net(x, a, t)
+                inf = _median_time(lambda net=net, x=x, a=a, t=t: net(x, a, t), repeats) / 128
+            loss = SuccessorFeatureLoss(net)
+            opt = torch.optim.Adam(loss.parameters(), 5e-4)
+            batch = {"state": x[:32], "action_image": a[:32], "task": t[:32], "next_state": x[:32],
+                     "next_action_image": a[32:64], "terminal": torch.zeros(32, dtype=torch.bool)}  # fmt: skip
+            b = TensorDict(batch, [32])
+
+            def step(loss=loss, opt=opt, b=b):
+                out = loss(b)
+                opt.zero_grad()
+                out["loss_sf"].backward()
+                opt.step()
+
+            step()
+            tr = _median_time(step, repeats)
+            name = "bf16+CL" if bf16 else "fp32"
+            print(f"{'-'.join(map(str, widths)):>16s} {name:>10s} {inf * 1e3:13.3f} {tr * 1e3:20.1f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -180,8 +218,17 @@ def main(argv: list[str] | None = None) -> int:
     e = sub.add_parser("env", help="env steps/s with the random policy; step latency at 0..10 blocks")
     e.add_argument("--episodes", type=int, default=4, help="episodes per task")
     e.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser("policy", help="U-Net inference per candidate and Adam step time")
+    p.add_argument("--repeats", type=int, default=5)
+    sub.add_parser("all", help="stability, env and policy")
     args = ap.parse_args(argv)
-    if args.what == "stability":
+    if args.what == "all":
+        bench_stability(400, 0)
+        bench_env(4, 0)
+        bench_policy(5)
+    elif args.what == "policy":
+        bench_policy(args.repeats)
+    elif args.what == "stability":
         bench_stability(args.samples, args.seed)
     elif args.what == "env":
         bench_env(args.episodes, args.seed)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from bbrl.assembly import Physics
 from bbrl.features import FeatureSpec
@@ -198,7 +198,3 @@ def env_from(cfg: DictConfig, tasks: list[Task] | None = None):
         k_max=int(cfg.env.k_max),
         seed=int(cfg.seed),
     )
-
-
-def resolved_yaml(cfg: DictConfig) -> str:
-    return OmegaConf.to_yaml(cfg, resolve=True)

@@ -20,7 +20,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from bbrl.assembly import Assembly, Physics
 from bbrl.env import blocks_from_params
-from bbrl.geometry import SHAPE_NAMES, Block
+from bbrl.geometry import SHAPE_NAMES, SHAPES, Block
 from bbrl.search import best_plan
 from bbrl.tasks import Task
 
@@ -158,7 +158,7 @@ def _same_blocks(a: tuple[Block, ...], b: tuple[Block, ...], tol: float, angle_d
             return False
         if abs(x.pose.x - y.pose.x) > tol or abs(x.pose.z - y.pose.z) > tol:
             return False
-        sym = 90.0 if x.shape == "square" else 360.0  # a square turned by 90 degrees is the same block
+        sym = SHAPES[x.shape].symmetry_deg  # a square turned by 90 degrees is the same block
         d = abs(((x.pose.theta - y.pose.theta + sym / 2) % sym) - sym / 2)
         if d > angle_deg:
             return False

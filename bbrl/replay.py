@@ -44,9 +44,6 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from bbrl.features import FeatureSpec, rasterize_params
 
-FIELDS = ("state", "action_image", "action_ends", "next_state", "next_params", "next_ends", "next_n", "task_index",
-          "terminal", "reward")  # fmt: skip
-
 
 def compact(
     transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9

@@ -10,9 +10,10 @@ paper's Table 1 (average 0.01–0.04 block, maximum about 0.09), and writes smal
   tasks solved out of 15 and the offsets; the settings; the paper's Table 1;
 * ``README.md`` — the tables.
 
-Variants: ``beam`` (the paper's RBE, ``contact_inset = 0``) and ``beam_inset0.05``
+Variants: ``beam`` (the paper's RBE, ``contact_inset = 0``), ``beam_inset0.05``
 (``env.physics.contact_inset=0.05``: conservative contacts, so the planner avoids states on
-the tipping limit). Run directories with the step logs go to ``--runs`` (git-ignored); a
+the tipping limit) and ``learned`` (the trained successor-feature policy of the same seed,
+``--checkpoints 'RUN_DIR_PATTERN_{seed}'``). Run directories with the step logs go to ``--runs`` (git-ignored); a
 variant and seed whose summary is already in ``--out`` is not run again unless ``--force``.
 """
 
@@ -44,12 +45,16 @@ PAPER_SOLVED = 12  # of 15; task 13 was not attempted
 VARIANTS = {
     "beam": [],
     "beam_inset0.05": ["env.physics.contact_inset=0.05"],
+    "learned": [],  # the trained policy of the same seed: --checkpoints PATTERN with {seed}
 }
 
 
-def run_overrides(seed: int, beam_width: int, noise_xz: float, noise_theta_deg: float) -> list[str]:
+def run_overrides(seed: int, beam_width: int, noise_xz: float, noise_theta_deg: float,
+                  checkpoint: str | None = None) -> list[str]:  # fmt: skip
+    policy = ["policy=beam", f"beam_width={beam_width}"] if checkpoint is None else [
+        "policy=checkpoint", f"checkpoint={checkpoint}"]  # fmt: skip
     return [
-        "env=robot", "robot=sim", "policy=beam", "tasks=all", f"seed={seed}", f"beam_width={beam_width}",
+        "env=robot", "robot=sim", *policy, "tasks=all", f"seed={seed}",
         f"robot.driver.noise_xz={noise_xz}", f"robot.driver.noise_theta_deg={noise_theta_deg}",
         "record=false", "frames=false",
     ]  # fmt: skip
@@ -57,7 +62,13 @@ def run_overrides(seed: int, beam_width: int, noise_xz: float, noise_theta_deg: 
 
 def run_one(variant: str, seed: int, args: argparse.Namespace) -> dict[str, object]:
     """One deploy run; returns its summary (and copies it to ``args.out``)."""
-    overrides = run_overrides(seed, args.beam_width, args.noise_xz, args.noise_theta_deg) + VARIANTS[variant]
+    checkpoint = None
+    if variant == "learned":
+        if not args.checkpoints:
+            raise SystemExit("the learned variant needs --checkpoints PATTERN, e.g. outputs/train/run_seed{seed}")
+        checkpoint = args.checkpoints.format(seed=seed)
+    overrides = run_overrides(seed, args.beam_width, args.noise_xz, args.noise_theta_deg, checkpoint)
+    overrides += VARIANTS[variant]
     with initialize_config_dir(config_dir=str(config.CONF_DIR), version_base="1.3"):
         cfg = compose("deploy", overrides=overrides)
     run_dir = args.runs / variant / f"seed{seed}"
@@ -197,7 +208,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--out", type=Path, default=Path("outputs/reference/closed_loop"))
     p.add_argument("--runs", type=Path, default=Path("outputs/closed_loop_runs"), help="run directories (ignored)")
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--variants", nargs="+", default=["beam", "beam_inset0.05"], choices=list(VARIANTS))
+    p.add_argument("--checkpoints", default=None, help="trained runs for the learned variant, with {seed}")
     p.add_argument("--beam-width", type=int, default=32)
     p.add_argument("--noise-xz", type=float, default=0.025)
     p.add_argument("--noise-theta-deg", type=float, default=1.0)
