@@ -198,6 +198,31 @@ def load_known_solutions(path: Path = KNOWN_SOLUTIONS) -> dict[str, list[Block]]
     }
 
 
+def _better(new: dict, old: dict) -> bool:
+    """A solved plan beats an unsolved one; then fewer blocks; then a larger margin."""
+    if new["solved"] != old["solved"]:
+        return bool(new["solved"])
+    if new["n_blocks"] != old["n_blocks"]:
+        return new["n_blocks"] < old["n_blocks"]
+    return new["margin"] > old["margin"]
+
+
+def merge_solutions(old: dict[str, dict], new: dict[str, dict]) -> tuple[dict[str, dict], list[str]]:
+    """Stored solutions updated with a search's results, never made worse.
+
+    Beam search is a heuristic (a failed or longer plan from a new search says nothing about the
+    stored one, which replays as a valid solution), so an entry is replaced only by a better plan.
+    Returns the merged solutions, sorted by task, and the tasks whose stored entry was kept.
+    """
+    merged, kept = dict(old), []
+    for name, result in new.items():
+        if name in merged and not _better(result, merged[name]):
+            kept.append(name)
+        else:
+            merged[name] = result
+    return dict(sorted(merged.items())), kept
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m bbrl.search [--width W] [--tasks t01 t02 …] [--write]``: solve benchmark tasks."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -216,8 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {r.expanded:8d} {r.seconds:7.2f}")
     if args.write:
         old = json.loads(KNOWN_SOLUTIONS.read_text()) if KNOWN_SOLUTIONS.exists() else {"solutions": {}}
-        old["solutions"].update(results)
-        old["solutions"] = dict(sorted(old["solutions"].items()))
+        old["solutions"], kept = merge_solutions(old["solutions"], results)
+        for name in kept:
+            print(f"{name}: kept the stored solution ({old['solutions'][name]['n_blocks']} blocks), "
+                  f"this search's plan is not better")  # fmt: skip
         old["generated_by"] = f"python -m bbrl.search --width {args.width} --write"
         KNOWN_SOLUTIONS.write_text(json.dumps(old, indent=1) + "\n", encoding="utf-8")
     return 0
