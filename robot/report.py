@@ -1,4 +1,4 @@
-"""The closed-loop report: the beam planner on the 15 tasks in the simulated cell, per seed (paper §5.2, Table 1).
+"""Closed-loop report: beam planner and learned policy on the 15 tasks in the simulated cell (paper §5.2, Table 1).
 
 ``python -m robot.report --seeds 0 1 2 --out outputs/reference/closed_loop`` runs
 :func:`bbrl.deploy.deploy` (``env=robot robot=sim policy=beam tasks=all``) once per seed and
@@ -185,8 +185,8 @@ def readme(agg: dict[str, object], args: argparse.Namespace) -> str:
               "the observed structure fails the backend's stability check; V collapse declared by the env's check of "
               "the observed state only (noise put a block out of bounds or too close to an obstacle, or, with the "
               "inset, near its tipping limit); A aborted (no clear approach for the gripper, or the pick failed); "
-              "D dead end; M max blocks (the planner found no plan from the observed state and fell back to the first "
-              "feasible placement); E error.", "",
+              "D dead end (no feasible placement left); M max blocks (the block budget ran out; the beam planner "
+              "found no plan from the observed state and fell back to its greedy choice); E error.", "",
               "| variant | seed | tasks solved | avg offset | max offset | measured placements | outcomes | s |",
               "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for v in variants:
