@@ -175,6 +175,7 @@ def bench_policy(repeats: int) -> None:
     """U-Net cost: inference per candidate and one Adam step (B = 32), for widths and precisions."""
     import torch
     from tensordict import TensorDict
+    from torchrl.objectives import HardUpdate
 
     from bbrl.loss import SuccessorFeatureLoss
     from bbrl.nets import SuccessorFeatures
@@ -192,6 +193,7 @@ def bench_policy(repeats: int) -> None:
                 net(x, a, t)
                 inf = _median_time(lambda net=net, x=x, a=a, t=t: net(x, a, t), repeats) / 128
             loss = SuccessorFeatureLoss(net)
+            HardUpdate(loss, value_network_update_interval=1)  # as in training (never stepped: timing only)
             opt = torch.optim.Adam(loss.parameters(), 5e-4)
             batch = {"state": x[:32], "action_image": a[:32], "task": t[:32], "next_state": x[:32],
                      "next_action_image": a[32:64], "terminal": torch.zeros(32, dtype=torch.bool)}  # fmt: skip
