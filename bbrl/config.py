@@ -69,9 +69,10 @@ class AgentConfig:
     n_policy_iter: int = 2
     n_optim_iter: int = 10
     working_set: int = 256  # per policy iteration, batches come from this many uniformly drawn transitions
-    target_eval: str = "online"
+    target_eval: str = "online"  # which network evaluates Ψ(S', A'): "online" (Algorithm 1) or "target"
     q_loss_weight: float = 0.01
-    n_step: int = 1  # which network evaluates Ψ(S', A'): "online" (Algorithm 1) or "target"
+    n_step: int = 1
+    dead_end_cost: bool = False  # charge a dead end the unused block budget (bbrl/replay.py)
     epsilon_start: float = 0.0
     epsilon_end: float = 0.0
     epsilon_decay_episodes: int = 25

@@ -42,11 +42,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
+from bbrl.env import DEAD_END
 from bbrl.features import FeatureSpec, rasterize_params
 
 
 def compact(
-    transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9
+    transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9, dead_end_future: torch.Tensor | None = None
 ) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
     """Stored form of one episode's env transitions, and ``φ(A')`` (and its ``ends``) of the rollout's greedy choices.
 
@@ -56,6 +57,11 @@ def compact(
     ``Σ_{k<m} γ^k φ(A_{t+k})``, ``discount`` is ``γ^m`` and the ``next_*`` fields describe
     ``S_{t+m}``; ``n_step = 1`` is Algorithm 1's one-step target. Step ``t + m``'s
     ``greedy_action`` is the rollout's greedy choice at ``S_{t+m}``.
+
+    ``dead_end_future``: when given and the episode ended in a dead end, the future it cut
+    short is charged. Every transition whose window reaches the end gets
+    ``γ^m · dead_end_future`` added to its target (see :meth:`TransitionReplay.dead_end_future`).
+    Without it a dead end, like a solved task, ends the costs, and a policy learns to trap itself.
     """
     n = len(transitions)
     td = torch.stack(transitions)
@@ -70,6 +76,9 @@ def compact(
         for k in range(int(m[t])):
             weights[t, t + k] = gamma**k
     target = torch.einsum("ts,sij->tij", weights, acts.float())
+    if dead_end_future is not None and "outcome" in td["next"].keys() and int(td["next", "outcome"][-1]) == DEAD_END:
+        reaches_end = last == n - 1
+        target[reaches_end] += (gamma ** m[reaches_end].float())[:, None, None] * dead_end_future
     out = TensorDict(
         {
             "state": td["state"].round().clamp(0, 255).to(torch.uint8),
@@ -110,8 +119,9 @@ class TransitionReplay:
     """Uniform replay of compact transitions with the ``A'`` cache (see the module docstring)."""
 
     def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0, n_step: int = 1,
-                 gamma: float = 0.9) -> None:  # fmt: skip
+                 gamma: float = 0.9, dead_end_cost: bool = False) -> None:  # fmt: skip
         self.capacity = int(capacity)
+        self.dead_end_cost = bool(dead_end_cost)
         self.n_step = int(n_step)
         self.gamma = float(gamma)
         self.spec = spec
@@ -128,11 +138,30 @@ class TransitionReplay:
     def __len__(self) -> int:
         return len(self.buffer)
 
-    def add_episode(self, transitions: list[TensorDictBase], version: int) -> torch.Tensor:
-        """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``."""
+    def dead_end_future(self, remaining: int) -> torch.Tensor:
+        """The discounted future of ``remaining`` blocks spread evenly over the construction space.
+
+        Each block is a uniform image of one unit block's pixel mass, so ``⟨·, ρ⟩`` charges it
+        ``mean(G) − C`` per block: about the cost of a block placed far from every target. A dead
+        end then costs what running out of blocks costs, not less.
+        """
+        d = self.spec.size
+        per_block = torch.full((d, d), self.spec.pixels_per_unit_area / d**2)
+        return per_block * sum(self.gamma**j for j in range(max(int(remaining), 0)))
+
+    def add_episode(
+        self, transitions: list[TensorDictBase], version: int, max_blocks: int | None = None
+    ) -> torch.Tensor:
+        """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``.
+
+        With ``max_blocks`` given and ``dead_end_cost`` on, a dead end is charged the unused budget.
+        """
         if not transitions:
             return torch.zeros(0, dtype=torch.int64)
-        data, greedy_next, greedy_ends = compact(transitions, self.n_step, self.gamma)
+        future = None
+        if self.dead_end_cost and max_blocks is not None:
+            future = self.dead_end_future(int(max_blocks) - int(transitions[-1]["next", "n_blocks"]))
+        data, greedy_next, greedy_ends = compact(transitions, self.n_step, self.gamma, future)
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends

@@ -102,7 +102,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     target_updater = HardUpdate(loss_module, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=float(a.lr))
     replay = TransitionReplay(int(cfg.buffer.capacity), int(a.batch_size), spec, seed=int(cfg.seed),
-                              n_step=int(a.n_step), gamma=float(a.gamma))  # fmt: skip
+                              n_step=int(a.n_step), gamma=float(a.gamma),
+                              dead_end_cost=bool(a.dead_end_cost))  # fmt: skip
     policy = SuccessorFeaturePolicy(
         net, epsilon=float(a.epsilon_start), seed=int(cfg.seed), chunk=int(a.candidate_chunk)
     )
@@ -143,7 +144,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             finally:
                 if recorder is not None:
                     recorder.close()
-            replay.add_episode(r.transitions, target_version)
+            replay.add_episode(r.transitions, target_version, max_blocks=task.max_blocks)
             r.transitions.clear()
             results.append(r)
         t_rollout = time.perf_counter() - t_ep

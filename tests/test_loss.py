@@ -189,3 +189,39 @@ def test_n_step_targets_sum_the_discounted_actions_and_bootstrap_n_steps_later()
     one, _, _ = compact(fake_episode(3), n_step=1, gamma=g)
     assert torch.equal(one["target_image"].float(), one["action_image"].float())
     assert one["discount"].tolist() == [g, g, g]
+
+
+def _dead_end(steps, n_blocks):
+    for t, step in enumerate(steps):
+        step["next", "outcome"] = torch.tensor([2 if t == len(steps) - 1 else 0])  # DEAD_END at the end
+        step["next", "n_blocks"] = torch.tensor([t + 1 if n_blocks is None else n_blocks])
+    return steps
+
+
+def test_a_dead_end_is_charged_the_discounted_cost_of_the_unused_block_budget():
+    from bbrl.features import FeatureSpec
+    from bbrl.replay import TransitionReplay, compact
+
+    g, d = 0.5, 8
+    replay = TransitionReplay(16, 2, FeatureSpec(size=d), n_step=2, gamma=g, dead_end_cost=True)
+    block = FeatureSpec(size=d).pixels_per_unit_area  # pixels of one unit block
+    future = replay.dead_end_future(3)
+    # three blocks left: (1 + γ + γ²) block masses spread evenly over the d x d image
+    assert torch.allclose(future.sum(), torch.tensor(block * (1 + g + g**2)))
+    assert torch.allclose(future, future[0, 0].expand(d, d))
+    plain, _, _ = compact(fake_episode(3, d=d), n_step=2, gamma=g)
+    charged, _, _ = compact(_dead_end(fake_episode(3, d=d), None), n_step=2, gamma=g, dead_end_future=future)
+    extra = charged["target_image"].float() - plain["target_image"].float()
+    # step 0 bootstraps from S_2 (not the end): unchanged; steps 1 and 2 reach the end after 2 and 1 steps
+    assert torch.allclose(extra[0], torch.zeros(d, d))
+    assert torch.allclose(extra[1], g**2 * future, atol=1e-3) and torch.allclose(extra[2], g * future, atol=1e-3)
+    # a solved (or truncated) episode is not charged
+    solved = fake_episode(3, d=d)
+    for step in solved:
+        step["next", "outcome"] = torch.tensor([1])
+    same, _, _ = compact(solved, n_step=2, gamma=g, dead_end_future=future)
+    assert torch.equal(same["target_image"], plain["target_image"])
+    # through the buffer: the budget left is max_blocks - n_blocks at the end
+    replay.add_episode(_dead_end(fake_episode(3, d=d), 3), version=0, max_blocks=6)
+    stored = replay.buffer[2]["target_image"].float() - plain["target_image"][2].float()
+    assert torch.allclose(stored, g * replay.dead_end_future(3), atol=1e-3)

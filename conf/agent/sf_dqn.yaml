@@ -11,6 +11,7 @@ working_set: 256            # per policy iteration: minibatches from this many u
 target_eval: online         # Psi(S', A') by the online network (Algorithm 1) or "target" (DQN)
 q_loss_weight: 0.01         # + weight * <Psi - Y, rho>^2 (not in the paper; 0 for the image loss alone)
 n_step: 5                   # bootstrap n steps ahead (1: Algorithm 1's one-step target)
+dead_end_cost: false        # true: a dead end costs the unused block budget, like running out of blocks
 epsilon_start: 0.5          # epsilon-greedy data collection (0: greedy rollouts, as Algorithm 1 prints)
 epsilon_end: 0.05
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes
