@@ -77,17 +77,9 @@ class GreedyPolicy(_RowPolicy):
 class BeamPolicy(_RowPolicy):
     """Follow a fewest-blocks beam-search plan; replan from the observed state when it leaves the plan."""
 
-    in_keys: list = ["action_mask", "candidate_params", "blocks", "n_blocks", "task_index"]
-
-    in_keys: list = [
-        "action_mask",
-        "candidate_params",
-        "blocks",
-        "n_blocks",
-        "task_index",
-        "candidates",
-        "reward_field",
-    ]
+    # candidates and reward_field: for the greedy fallback when no plan reaches the targets
+    in_keys: list = ["action_mask", "candidate_params", "blocks", "n_blocks", "task_index",
+                     "candidates", "reward_field"]  # fmt: skip
 
     def __init__(
         self,

@@ -42,10 +42,10 @@ def successor_features(
     ``ends`` ``(k,)`` marks candidates that surely end the episode (see :class:`bbrl.nets.SuccessorFeatures`).
     """
     outs = []
-    ends_parts = torch.split(ends, chunk) if ends is not None else [None] * ((len(actions) + chunk - 1) // chunk)
-    for a, e in zip(torch.split(actions, chunk), ends_parts, strict=True):
-        n = a.shape[0]
-        outs.append(net(state.expand(n, *state.shape), a, task.expand(n, *task.shape), e))
+    for lo in range(0, len(actions), chunk):
+        a = actions[lo : lo + chunk]
+        e = ends[lo : lo + chunk] if ends is not None else None
+        outs.append(net(state.expand(len(a), *state.shape), a, task.expand(len(a), *task.shape), e))
     return torch.cat(outs) if outs else actions.new_zeros((0, *actions.shape[1:]), dtype=torch.float32)
 
 
