@@ -134,7 +134,7 @@ class EvalConfig:
 @dataclass
 class DeployConfig(EvalConfig):
     plan_tolerance: float = 0.05  # a planner keeps its plan while every block is this close to it
-    plan_angle_tolerance_deg: float = 3.0  # ... and turned by at most this much
+    plan_angle_tolerance_deg: float = 0.01  # ... and turned by at most this much (degrees)
     frames: bool = True  # save the camera frames under RUN_DIR/frames
 
 

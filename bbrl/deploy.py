@@ -178,6 +178,7 @@ def _settings(cfg: DictConfig) -> dict[str, object]:
         "trials": int(cfg.trials),
         "beam_width": int(cfg.beam_width),
         "plan_tolerance": float(cfg.plan_tolerance),
+        "plan_angle_tolerance_deg": float(cfg.plan_angle_tolerance_deg),
         "physics": OmegaConf.to_container(cfg.env.physics, resolve=True),
         "driver": driver,
     }
@@ -223,6 +224,13 @@ def _run_one(env, policy: _TimedPolicy, i: int, task, trial: int, cfg: DictConfi
     return r, (None if replans is None else policy.policy.replans - replans)
 
 
+def set_plan_tolerances(policy, cfg: DictConfig) -> None:
+    """A planner keeps its plan while every observed block is within these of it (no-op for other policies)."""
+    if hasattr(policy, "match_tol"):
+        policy.match_tol = float(cfg.plan_tolerance)
+        policy.match_angle_deg = float(cfg.plan_angle_tolerance_deg)
+
+
 def deploy(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     """Run every task ``cfg.trials`` times in the closed loop; write the step log, recordings and summary."""
     run_dir = Path(run_dir)
@@ -234,8 +242,7 @@ def deploy(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     env = make_env(cfg, tasks)
     policy = _TimedPolicy(make_policy(cfg.policy, tasks, env.physics, int(cfg.seed), int(cfg.beam_width),
                                       cfg.checkpoint, cfg.device))  # fmt: skip
-    if hasattr(policy.policy, "match_tol"):
-        policy.policy.match_tol = float(cfg.plan_tolerance)
+    set_plan_tolerances(policy.policy, cfg)
     results: list[EpisodeResult] = []
     replans: list[int | None] = []
     summary: dict[str, object] = {}

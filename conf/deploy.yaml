@@ -12,7 +12,7 @@ record: true
 seed: 0
 beam_width: 64
 plan_tolerance: 0.05   # block units: the planner keeps its plan while the observed blocks are this close
-plan_angle_tolerance_deg: 3.0
+plan_angle_tolerance_deg: 0.01  # degrees; a block turned by more makes the planner plan again (0.01: every turn)
 frames: true
 device: cpu
 trials: 1

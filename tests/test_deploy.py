@@ -288,3 +288,13 @@ def test_a_block_that_falls_ends_the_episode_as_a_collapse_and_the_run_goes_on(t
     e = summary["tasks"]["t01_column"]
     assert e["outcomes"] == ["collapse"] and e["collapses"] == 1 and e["collapse_kinds"] == ["fell"]
     assert e["n_offsets"] == 1 and e["max_offset"] < 0.1  # the fallen block is no placement offset
+
+
+def test_the_planner_gets_both_plan_tolerances_from_the_config():
+    from bbrl.deploy import set_plan_tolerances
+    from bbrl.planners import BeamPolicy
+
+    cfg = cfg_for("env=robot", "robot=sim", "plan_tolerance=0.07", "plan_angle_tolerance_deg=2.5")
+    planner = BeamPolicy(tasks_from(cfg.tasks))
+    set_plan_tolerances(planner, cfg)
+    assert (planner.match_tol, planner.match_angle_deg) == (0.07, 2.5)
