@@ -149,14 +149,17 @@ def readme(agg: dict[str, object], args: argparse.Namespace) -> str:
     st = agg[variants[0]]["settings"]  # the settings the runs were made with (the summaries may be older)
     width, nxz, nth = st["beam_width"], st["driver"]["noise_xz"], st["driver"]["noise_theta_deg"]
     lines = [
-        "# Closed loop in the simulated cell: beam-search planner, 15 tasks",
+        "# Closed loop in the simulated cell: " + ", ".join(variants) + "; 15 tasks",
         "",
-        f"`python -m robot.report --seeds {' '.join(map(str, seeds))} --out {args.out}` "
+        f"`python -m robot.report --seeds {' '.join(map(str, seeds))} --out {args.out} --variants {' '.join(variants)}"
+        + (f" --checkpoints '{args.checkpoints}'" if args.checkpoints else "")
+        + "` "
         f"(beam width {width}, `SimDriver` noise σ = {nxz} block on x and z, {nth}° on θ; "
         "`SyntheticCamera` + ArUco perception; one trial per task and seed). "
         "Each run is `python -m bbrl.deploy env=robot robot=sim policy=beam tasks=all seed=S "
         f"beam_width={width} robot.driver.noise_xz={nxz} robot.driver.noise_theta_deg={nth}`; `beam_inset0.05` adds "
-        "`env.physics.contact_inset=0.05`.",
+        "`env.physics.contact_inset=0.05`; `learned` runs `policy=checkpoint checkpoint=RUN` "
+        "(the trained run of the same seed) instead of the planner.",
         "",
         "S: solved seeds / seeds; offsets: placement offset (observed − commanded, normalised by the block "
         "size) over the placements the camera measured and that did not collapse, mean / max over seeds. "
