@@ -53,6 +53,16 @@ class Backend(abc.ABC):
     def execute(self, task: Task, blocks: tuple[Block, ...], command: Block) -> Execution:
         """Place ``command`` on top of the current (observed) assembly ``blocks``."""
 
+    def admissible(self, task: Task, blocks: tuple[Block, ...], candidates: tuple[Block, ...]) -> np.ndarray | None:
+        """Which of the feasible ``candidates`` this backend can carry out from ``blocks`` (``None``: all).
+
+        Called by the env before the policy chooses, so that a placement the backend could not make
+        (a robot whose gripper would hit the structure on the way down) is never offered: it is
+        removed from the action set, not aborted after the choice. Returns a boolean mask, one entry
+        per candidate.
+        """
+        return None
+
     def seed(self, seed: int | None) -> None:  # noqa: B027 - optional hook
         """Seed any randomness of the backend."""
 

@@ -35,6 +35,8 @@ Specs (``d = 64``, ``K = k_max``, ``B = block_capacity``)::
 backend reports that the structure fell (a *collapse*: the engine of a noisy simulated
 backend, or the robot's collapse detection), when the observed assembly leaves the space
 or touches an obstacle (also a collapse), or when the backend aborts; ``truncated`` after ``max_blocks`` blocks.
+The action set is the feasible placements that the backend also calls admissible
+(:meth:`~bbrl.backend.Backend.admissible`: a robot cell drops those its gripper cannot reach).
 ``K`` must hold every feasible placement: a state with more raises
 :class:`ActionSetOverflow` instead of silently dropping placements.
 
@@ -283,6 +285,20 @@ class AssemblyEnv(EnvBase):
     def _update_feasible(self) -> None:
         t0 = time.perf_counter()
         fs = self.assembly.feasible(self.physics)
+        if len(fs):
+            cands = fs.candidates
+            keep = self.backend.admissible(
+                self.assembly.task, self.assembly.blocks, tuple(cands.placement(i).block for i in range(len(cands)))
+            )
+            if keep is not None:
+                keep = np.asarray(keep, bool).reshape(-1)
+                if keep.shape != (len(cands),):
+                    raise ValueError(
+                        f"{type(self.backend).__name__}.admissible returned {keep.shape[0]} entries "
+                        f"for {len(cands)} candidates"
+                    )
+                fs = FeasibleSet(cands.subset(np.flatnonzero(keep)), fs.n_enumerated, fs.n_valid,
+                                 fs.n_solver_failures)  # fmt: skip
         t1 = time.perf_counter()
         if len(fs) > self.k_max:
             raise ActionSetOverflow(

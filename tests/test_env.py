@@ -281,3 +281,36 @@ def test_candidate_ends_marks_exactly_the_placements_that_finish_the_episode():
     one_left = AssemblyEnv([Task("high", ((0.0, 9.0),), max_blocks=1)])
     td = one_left.reset()
     assert td["candidate_ends"][: int(td["action_mask"].sum())].all()  # the last block of the budget
+
+
+class _LeftOnly(SimBackend):
+    """A backend that can reach only the left half of the space (x < 0)."""
+
+    def admissible(self, task, blocks, candidates):
+        return np.array([c.pose.x < 0 for c in candidates])
+
+
+def test_placements_the_backend_cannot_make_are_removed_from_the_action_set_before_the_choice():
+    task = benchmark()[0]
+    free = AssemblyEnv([task]).reset()
+    env = AssemblyEnv([task], backend=_LeftOnly())
+    td = env.reset()
+    n_free, n = int(free["action_mask"].sum()), int(td["action_mask"].sum())
+    xs_free = free["candidate_params"][:n_free, 1]
+    assert n == int((xs_free < 0).sum()) and 0 < n < n_free
+    assert (td["candidate_params"][:n, 1] < 0).all()
+    # the images follow the kept placements
+    params = td["candidate_params"][:n].numpy()
+    from bbrl.features import rasterize_params
+
+    assert np.array_equal(td["candidates"][:n].numpy(), rasterize_params(params, env.feature_spec))
+
+
+class _WrongLength(SimBackend):
+    def admissible(self, task, blocks, candidates):
+        return np.ones(len(candidates) + 1, bool)
+
+
+def test_an_admissibility_mask_of_the_wrong_length_is_a_clear_error():
+    with pytest.raises(ValueError, match="admissible returned"):
+        AssemblyEnv([benchmark()[0]], backend=_WrongLength()).reset()
