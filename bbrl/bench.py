@@ -25,8 +25,7 @@ from bbrl import reference, stability
 from bbrl.assembly import Assembly, Physics
 from bbrl.geometry import Block, Pose
 from bbrl.placements import enumerate_candidates, valid_mask
-from bbrl.search import load_known_solutions
-from bbrl.tasks import benchmark
+from bbrl.tasks import benchmark, load_known_solutions
 
 
 def _median_time(fn: Callable[[], object], repeat: int = 1) -> float:

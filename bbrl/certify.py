@@ -36,9 +36,8 @@ from bbrl import stability
 from bbrl.assembly import Assembly, Physics
 from bbrl.backend import PlacementNoise
 from bbrl.geometry import Block
-from bbrl.search import KNOWN_SOLUTIONS, load_known_solutions
 from bbrl.stability import ContactModel
-from bbrl.tasks import Task, benchmark
+from bbrl.tasks import KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions
 from bbrl.world import DEFAULT_SETTINGS, EngineSettings, World
 
 #: The paper's placement noise (Table 1: mean offsets 0.01–0.04 block): σ on x and z, and on theta.

@@ -108,9 +108,6 @@ class Candidates:
             float(self.offset[i]),
         )
 
-    def placements(self) -> list[Placement]:
-        return [self.placement(i) for i in range(len(self))]
-
     @staticmethod
     def concat(parts: list[Candidates]) -> Candidates:
         return Candidates(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))

@@ -98,8 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--out", type=Path, default=Path("outputs/reference/benchmark_tasks.png"))
     args = ap.parse_args(argv)
     if args.what == "benchmark":
-        from bbrl.search import KNOWN_SOLUTIONS, load_known_solutions
-        from bbrl.tasks import benchmark
+        from bbrl.tasks import KNOWN_SOLUTIONS, benchmark, load_known_solutions
 
         sols = load_known_solutions() if KNOWN_SOLUTIONS.exists() else {}
         print(benchmark_figure(benchmark(), sols, args.out))

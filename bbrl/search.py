@@ -17,21 +17,17 @@ Pure numpy/scipy, no torch: the benchmark's known solutions come from here
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
-from bbrl.geometry import Array, Block, Pose
+from bbrl.geometry import Array, Block
 from bbrl.progress import progress_bar
 from bbrl.stability import MARGIN_CAP
-from bbrl.tasks import BENCHMARK_DIR, Task, benchmark
-
-KNOWN_SOLUTIONS = BENCHMARK_DIR / "known_solutions.json"
+from bbrl.tasks import BENCHMARK_DIR, KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions, store_known_solutions
 
 
 def point_polygon_distance(points: Array, polys: Array) -> Array:
@@ -240,40 +236,6 @@ def _most_robust(results: list[SearchResult], margin_gain: float = 0.05) -> Sear
     return best
 
 
-def load_known_solutions(path: Path = KNOWN_SOLUTIONS) -> dict[str, list[Block]]:
-    """The benchmark's stored solutions: task name → placed blocks in order."""
-    data = json.loads(Path(path).read_text(encoding="utf-8"))
-    return {
-        name: [Block(p["shape"], Pose(p["x"], p["z"], p["theta"])) for p in entry["placements"]]
-        for name, entry in data["solutions"].items()
-    }
-
-
-def _better(new: dict, old: dict) -> bool:
-    """A solved plan beats an unsolved one; then fewer blocks; then a larger margin."""
-    if new["solved"] != old["solved"]:
-        return bool(new["solved"])
-    if new["n_blocks"] != old["n_blocks"]:
-        return new["n_blocks"] < old["n_blocks"]
-    return new["margin"] > old["margin"]
-
-
-def merge_solutions(old: dict[str, dict], new: dict[str, dict]) -> tuple[dict[str, dict], list[str]]:
-    """Stored solutions updated with a search's results, never made worse.
-
-    Beam search is a heuristic (a failed or longer plan from a new search says nothing about the
-    stored one, which replays as a valid solution), so an entry is replaced only by a better plan.
-    Returns the merged solutions, sorted by task, and the tasks whose stored entry was kept.
-    """
-    merged, kept = dict(old), []
-    for name, result in new.items():
-        if name in merged and not _better(result, merged[name]):
-            kept.append(name)
-        else:
-            merged[name] = result
-    return dict(sorted(merged.items())), kept
-
-
 def physics_preset(name: str) -> Physics:
     """The :class:`Physics` of ``conf/physics/NAME.yaml`` (the config's single source of its values)."""
     import yaml
@@ -318,17 +280,15 @@ def main(argv: list[str] | None = None) -> int:
             bar.update()
             bar.set_postfix_str(f"solved {sum(v['solved'] for v in results.values())}/{len(results)}")
     if args.write:
-        old = json.loads(KNOWN_SOLUTIONS.read_text()) if KNOWN_SOLUTIONS.exists() else {"solutions": {}}
-        if args.replace:
-            old["solutions"], kept = dict(sorted({**old["solutions"], **results}.items())), []
-        else:
-            old["solutions"], kept = merge_solutions(old["solutions"], results)
+        kept = store_known_solutions(
+            results,
+            f"python -m bbrl.search --width {args.width} --physics {args.physics} --write",
+            args.physics,
+            replace=args.replace,
+        )
+        stored = load_known_solutions()
         for name in kept:
-            print(f"{name}: kept the stored solution ({old['solutions'][name]['n_blocks']} blocks), "
-                  f"this search's plan is not better")  # fmt: skip
-        old["generated_by"] = f"python -m bbrl.search --width {args.width} --physics {args.physics} --write"
-        old["physics"] = args.physics
-        KNOWN_SOLUTIONS.write_text(json.dumps(old, indent=1) + "\n", encoding="utf-8")
+            print(f"{name}: kept the stored solution ({len(stored[name])} blocks), this search's plan is not better")
     return 0
 
 

@@ -11,10 +11,15 @@ One YAML file per task, with exactly these keys::
 
 ``obstacles`` may be omitted for a task without any. Loading validates every field and
 raises :class:`TaskError` naming the file and the field that is wrong.
+
+The benchmark's known solutions (``conf/tasks/benchmark/known_solutions.json``, written by
+``python -m bbrl.search --write``) are read and stored here too: one plan per task, never
+replaced by a worse one (:func:`merge_solutions`).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +31,8 @@ from bbrl import geometry as geo
 
 #: The benchmark's task files (``t01_*.yaml`` … ``t15_*.yaml``).
 BENCHMARK_DIR = Path(__file__).resolve().parent.parent / "conf" / "tasks" / "benchmark"
+#: The benchmark's known solutions: one plan (and its search statistics) per task.
+KNOWN_SOLUTIONS = BENCHMARK_DIR / "known_solutions.json"
 DEFAULT_MAX_BLOCKS = 10
 _KEYS = {"name", "targets", "obstacles", "shapes", "max_blocks"}
 _OBSTACLE_KEYS = {"x", "z", "size"}
@@ -233,3 +240,70 @@ def benchmark_tasks(names: list[str] | tuple[str, ...] | None = None) -> list[Ta
 def task_by_name(name: str) -> Task:
     """A benchmark task by its name (``t06_counterweight``) or number prefix (``t06``); see :func:`benchmark_tasks`."""
     return benchmark_tasks([name])[0]
+
+
+def load_known_solutions(path: str | Path = KNOWN_SOLUTIONS) -> dict[str, list[geo.Block]]:
+    """The benchmark's stored solutions: task name → placed blocks in order."""
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    return {
+        name: [geo.Block(p["shape"], geo.Pose(p["x"], p["z"], p["theta"])) for p in entry["placements"]]
+        for name, entry in data["solutions"].items()
+    }
+
+
+def _better(new: dict, old: dict) -> bool:
+    """A solved plan beats an unsolved one; then fewer blocks; then a larger margin."""
+    if new["solved"] != old["solved"]:
+        return bool(new["solved"])
+    if new["n_blocks"] != old["n_blocks"]:
+        return new["n_blocks"] < old["n_blocks"]
+    return new["margin"] > old["margin"]
+
+
+def merge_solutions(old: dict[str, dict], new: dict[str, dict]) -> tuple[dict[str, dict], list[str]]:
+    """Stored solutions updated with a search's results, never made worse.
+
+    Beam search is a heuristic (a failed or longer plan from a new search says nothing about the
+    stored one, which replays as a valid solution), so an entry is replaced only by a better plan.
+    Returns the merged solutions, sorted by task, and the tasks whose stored entry was kept.
+    """
+    merged, kept = dict(old), []
+    for name, result in new.items():
+        if name in merged and not _better(result, merged[name]):
+            kept.append(name)
+        else:
+            merged[name] = result
+    return dict(sorted(merged.items())), kept
+
+
+def store_known_solutions(
+    results: dict[str, dict],
+    generated_by: str,
+    physics: str,
+    *,
+    replace: bool = False,
+    path: str | Path = KNOWN_SOLUTIONS,
+) -> list[str]:
+    """Write search results (``SearchResult.as_dict()`` by task) into the known-solutions file.
+
+    Args:
+        results: The new entries, by task name.
+        generated_by: The command that produced them (stored in the file).
+        physics: The name of the physics preset they were planned with (stored in the file).
+        replace: Replace every stored entry named in ``results`` (after a change of the physics
+            default) instead of keeping the better plan (:func:`merge_solutions`).
+        path: The file; created if absent.
+
+    Returns:
+        The tasks whose stored entry was kept because the new plan is not better.
+    """
+    path = Path(path)
+    data = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {"solutions": {}}
+    if replace:
+        data["solutions"], kept = dict(sorted({**data["solutions"], **results}.items())), []
+    else:
+        data["solutions"], kept = merge_solutions(data["solutions"], results)
+    data["generated_by"] = generated_by
+    data["physics"] = physics
+    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    return kept

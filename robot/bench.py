@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bbrl.geometry import Block, Pose
-from bbrl.search import load_known_solutions
+from bbrl.tasks import load_known_solutions
 from robot.cameras import SyntheticCamera
 from robot.perception import Perception
 from robot.safety import angle_difference

@@ -6,9 +6,9 @@ import pytest
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly
 from bbrl.certify import stands
-from bbrl.search import load_known_solutions, physics_preset
+from bbrl.search import physics_preset
 from bbrl.stability import feasibility, interface_columns
-from bbrl.tasks import benchmark
+from bbrl.tasks import benchmark, load_known_solutions
 from bbrl.world import DEFAULT_SETTINGS
 
 TASKS = {t.name: t for t in benchmark()}

@@ -17,8 +17,7 @@ from bbrl.env import COLLAPSE, MAX_BLOCKS, SOLVED, ActionSetOverflow, AssemblyEn
 from bbrl.geometry import SHAPE_NAMES, Block, Pose
 from bbrl.planners import RandomPolicy
 from bbrl.rollout import run_episode
-from bbrl.search import load_known_solutions
-from bbrl.tasks import Task, benchmark
+from bbrl.tasks import Task, benchmark, load_known_solutions
 
 TASKS = benchmark()
 SOLUTIONS = load_known_solutions()

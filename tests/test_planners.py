@@ -11,9 +11,8 @@ from bbrl.env import AssemblyEnv
 from bbrl.geometry import Block, Pose
 from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
 from bbrl.rollout import run_episode
-from bbrl.search import load_known_solutions
 from bbrl.stability import ContactModel
-from bbrl.tasks import benchmark
+from bbrl.tasks import benchmark, load_known_solutions
 
 TASKS = {t.name: t for t in benchmark()}
 SOLUTIONS = load_known_solutions()

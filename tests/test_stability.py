@@ -167,6 +167,15 @@ def test_margin_is_zero_when_marginally_stable():
     assert r.stable and r.margin == pytest.approx(0.0, abs=1e-6)
 
 
+def test_the_margin_lp_reports_its_outcome_and_the_check_its_verdict():
+    # margins() says whether its LP found an optimum (an LP outcome); only check() says "stable"
+    system = stability.equilibrium_matrices(np.stack([rect(0, 0, 1, 2)]), ContactModel())
+    assert stability.margins(system) == (stability.LP_SOLVED, pytest.approx(0.5), pytest.approx(0.5))
+    loose = stability.equilibrium_matrices(np.stack([sq(0, 1.5)]), ContactModel())
+    assert stability.margins(loose)[0] == stability.LP_INFEASIBLE
+    assert stability.check([sq(0, 1.5)]).status == stability.UNSTABLE
+
+
 def test_clockwise_polygons_are_reoriented():
     cw = sq(0, 0.5)[::-1]
     assert stability.check([cw]).stable

@@ -1,10 +1,11 @@
-"""Task files: schema, validation errors that name the file and field, the benchmark's claims."""
+"""Task files: schema, validation errors that name the file and field, the benchmark's claims; the known solutions."""
 
 import numpy as np
 import pytest
 
 from bbrl import tasks
-from bbrl.tasks import TaskError, load_task
+from bbrl.geometry import Block, Pose
+from bbrl.tasks import TaskError, load_known_solutions, load_task, merge_solutions, store_known_solutions
 
 
 def write(tmp_path, text, name="task.yaml"):
@@ -101,3 +102,52 @@ def test_obstacle_polygons_are_axis_aligned_squares():
     polys = t.obstacle_polygons
     assert polys.shape == (3, 4, 2)
     assert np.allclose(polys[0], [[-1.3, 0.0], [-0.5, 0.0], [-0.5, 0.8], [-1.3, 0.8]])
+
+
+def _entry(solved: bool, n_blocks: int, margin: float) -> dict:
+    return {"solved": solved, "n_blocks": n_blocks, "margin": margin, "placements": [{"n": n_blocks}]}
+
+
+STORED = {"t07": _entry(True, 9, 0.0), "t01": _entry(True, 2, 0.247)}
+
+
+def test_a_failed_search_keeps_the_stored_solution():
+    merged, kept = merge_solutions(STORED, {"t07": _entry(False, 0, 0.0)})
+    assert merged["t07"] == STORED["t07"] and kept == ["t07"]
+
+
+def test_a_longer_plan_keeps_the_stored_solution_and_a_shorter_one_replaces_it():
+    merged, kept = merge_solutions(STORED, {"t07": _entry(True, 10, 0.5)})
+    assert merged["t07"]["n_blocks"] == 9 and kept == ["t07"]
+    merged, kept = merge_solutions(STORED, {"t07": _entry(True, 8, 0.0)})
+    assert merged["t07"]["n_blocks"] == 8 and kept == []
+
+
+def test_equal_length_plans_are_ranked_by_margin():
+    assert merge_solutions(STORED, {"t01": _entry(True, 2, 0.3)})[0]["t01"]["margin"] == 0.3
+    assert merge_solutions(STORED, {"t01": _entry(True, 2, 0.1)})[0]["t01"]["margin"] == 0.247
+
+
+def test_new_tasks_are_added_and_the_result_is_sorted_by_task():
+    merged, kept = merge_solutions(STORED, {"t03": _entry(False, 0, 0.0)})
+    assert list(merged) == ["t01", "t03", "t07"] and kept == []
+
+
+def _plan(*blocks: Block, margin: float = 0.1) -> dict:
+    return {"solved": True, "n_blocks": len(blocks), "margin": margin, "placements": [b.as_dict() for b in blocks]}
+
+
+def test_stored_solutions_load_back_as_the_blocks_written_and_a_worse_plan_is_kept_out(tmp_path):
+    path = tmp_path / "known_solutions.json"
+    one = Block("square", Pose(0.5, 0.5, 0.0))
+    two = (Block("trapezoid", Pose(-1.0, 0.4, 0.0)), Block("square", Pose(-1.0, 1.3, 90.0)))
+    assert store_known_solutions({"t02": _plan(*two), "t01": _plan(one)}, "test", "rbe", path=path) == []
+    assert load_known_solutions(path) == {"t01": [one], "t02": list(two)}
+    kept = store_known_solutions({"t01": _plan(*two)}, "again", "robust", path=path)
+    assert kept == ["t01"] and load_known_solutions(path)["t01"] == [one]
+    store_known_solutions({"t01": _plan(*two)}, "replace", "robust", replace=True, path=path)
+    assert load_known_solutions(path)["t01"] == list(two)
+
+
+def test_every_benchmark_task_has_a_stored_solution():
+    assert sorted(load_known_solutions()) == [t.name for t in tasks.benchmark()]

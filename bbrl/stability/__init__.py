@@ -47,6 +47,9 @@ from bbrl.stability.contact import ContactModel
 from bbrl.stability.context import StabilityContext
 from bbrl.stability.equilibrium import EquilibriumSystem, equilibrium_matrices, interface_columns
 from bbrl.stability.solver import (
+    LP_FAILED,
+    LP_INFEASIBLE,
+    LP_SOLVED,
     MARGIN_CAP,
     RTOL,
     SOLVER_FAILURE,
@@ -61,6 +64,9 @@ from bbrl.stability.solver import (
 )
 
 __all__ = [
+    "LP_FAILED",
+    "LP_INFEASIBLE",
+    "LP_SOLVED",
     "MARGIN_CAP",
     "RTOL",
     "SOLVER_FAILURE",

@@ -18,7 +18,11 @@ RTOL = 1e-6
 #: Upper bound on the margin LP's lambda (and the margin of the empty assembly).
 MARGIN_CAP = 100.0
 
+#: Stability statuses (:attr:`StabilityResult.status`): what a check decided about the assembly.
 STABLE, UNSTABLE, SOLVER_FAILURE = "stable", "unstable", "solver_failure"
+#: Outcomes of one clarabel LP solve: an optimum found, the LP infeasible, no answer. Distinct from
+#: the stability statuses: the margin LP "solved" says that its lambdas are optimal, not what is stable.
+LP_SOLVED, LP_INFEASIBLE, LP_FAILED = "lp_solved", "lp_infeasible", "lp_failed"
 
 
 @dataclass(frozen=True)
@@ -102,13 +106,18 @@ def _settings() -> clarabel.DefaultSettings:
     return s
 
 
-def _status(sol: object) -> str:
+def _lp_outcome(sol: object) -> str:
+    """:data:`LP_SOLVED`, :data:`LP_INFEASIBLE` or :data:`LP_FAILED` from a clarabel solution."""
     name = str(getattr(sol, "status", ""))
     if name.endswith("PrimalInfeasible"):  # includes AlmostPrimalInfeasible
-        return UNSTABLE
+        return LP_INFEASIBLE
     if name.endswith("Solved"):  # includes AlmostSolved
-        return STABLE
-    return SOLVER_FAILURE
+        return LP_SOLVED
+    return LP_FAILED
+
+
+#: The stability decided by the feasibility LP's outcome: feasible is stable.
+_FEASIBILITY_STATUS = {LP_SOLVED: STABLE, LP_INFEASIBLE: UNSTABLE, LP_FAILED: SOLVER_FAILURE}
 
 
 def feasibility_lp(A: Array, w: Array) -> tuple[str, float]:
@@ -126,7 +135,7 @@ def _feasibility_lp(A: Array, w: Array) -> tuple[str, float, Array | None]:
         sol = clarabel.DefaultSolver(sp.csc_matrix((n, n)), np.zeros(n), Ac, b, cones, _settings()).solve()
     except Exception:  # noqa: BLE001 - any solver crash is a status, not a crash of the run
         return SOLVER_FAILURE, math.inf, None
-    status = _status(sol)
+    status = _FEASIBILITY_STATUS[_lp_outcome(sol)]
     if status != STABLE:
         return status, math.inf, None
     x = np.maximum(np.asarray(sol.x), 0.0)
@@ -172,7 +181,7 @@ def _margin_constraints(A: Array, h: Array) -> sp.csc_matrix:
 
 
 def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
-    """Solve the margin LP: ``(status, lambda_right, lambda_left)`` in one clarabel call.
+    """Solve the margin LP: ``(LP outcome, lambda_right, lambda_left)`` in one clarabel call.
 
     Both directions form one block-diagonal LP (maximise ``lambda_right + lambda_left``);
     they are independent, so its optimum is the pair of individual optima.
@@ -180,7 +189,7 @@ def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
     A, w, h = system.A, system.w, system.h
     m, n = A.shape
     if n == 0:
-        return UNSTABLE, 0.0, 0.0
+        return LP_INFEASIBLE, 0.0, 0.0
     nv = 2 * (n + 1)
     lam = [n, 2 * n + 1]
     Ac = _margin_constraints(A, h)
@@ -192,12 +201,12 @@ def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
     try:
         sol = clarabel.DefaultSolver(P, q, Ac, b, cones, _settings()).solve()
     except Exception:  # noqa: BLE001
-        return SOLVER_FAILURE, 0.0, 0.0
-    status = _status(sol)
-    if status != STABLE:
-        return status, 0.0, 0.0
+        return LP_FAILED, 0.0, 0.0
+    outcome = _lp_outcome(sol)
+    if outcome != LP_SOLVED:
+        return outcome, 0.0, 0.0
     x = np.asarray(sol.x)
-    return STABLE, max(0.0, float(x[lam[0]])), max(0.0, float(x[lam[1]]))
+    return LP_SOLVED, max(0.0, float(x[lam[0]])), max(0.0, float(x[lam[1]]))
 
 
 def solve(system: EquilibriumSystem, margin: bool = True, min_margin: float = 0.0) -> StabilityResult:
@@ -214,8 +223,8 @@ def solve(system: EquilibriumSystem, margin: bool = True, min_margin: float = 0.
     status, res = robust_feasibility(system.A, system.w, system.h, min_margin)
     if status != STABLE or not margin:
         return StabilityResult(status == STABLE, 0.0, status, res, n_if)
-    m_status, right, left = margins(system)
-    if m_status != STABLE:
+    outcome, right, left = margins(system)
+    if outcome != LP_SOLVED:
         # Feasible at lambda = 0 but the LP disagrees: numerical trouble, not stable.
         return StabilityResult(False, 0.0, SOLVER_FAILURE, res, n_if)
     return StabilityResult(True, min(right, left), STABLE, res, n_if, right, left)

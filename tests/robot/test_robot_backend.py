@@ -11,9 +11,8 @@ from bbrl import config
 from bbrl.assembly import Assembly, Physics
 from bbrl.backend import ABORTED, PLACED, Backend
 from bbrl.geometry import Block, Pose
-from bbrl.search import load_known_solutions
 from bbrl.stability import ContactModel
-from bbrl.tasks import task_by_name
+from bbrl.tasks import load_known_solutions, task_by_name
 from robot.backend import RobotBackend
 from robot.cameras import SyntheticCamera
 from robot.drivers import DryRunDriver, PickError, SimDriver

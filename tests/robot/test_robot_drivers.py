@@ -6,7 +6,7 @@ import pytest
 from bbrl import geometry as geo
 from bbrl.certify import stands
 from bbrl.geometry import Block, Pose
-from bbrl.search import load_known_solutions
+from bbrl.tasks import load_known_solutions
 from bbrl.world import DEFAULT_SETTINGS
 from robot.drivers import DriverError, DryRunDriver, PickError, SimDriver
 

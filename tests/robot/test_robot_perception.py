@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from bbrl.geometry import Block, Pose
-from bbrl.search import load_known_solutions
+from bbrl.tasks import load_known_solutions
 from robot.cameras import SyntheticCamera
 from robot.markers import DEFAULT_REFERENCES, ReferenceMarker
 from robot.perception import Perception, PerceptionError

@@ -3,8 +3,8 @@ import math
 import pytest
 
 from bbrl.geometry import Block, Pose
-from bbrl.search import load_known_solutions
 from bbrl.stability import ContactModel
+from bbrl.tasks import load_known_solutions
 from robot.safety import Safety, SafetyError
 
 SQ = "square"
