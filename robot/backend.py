@@ -145,6 +145,16 @@ class RobotBackend(Backend):
         """Marker ids of the placed blocks, in placement order."""
         return tuple(self._ids)
 
+    def admissible(self, task: Task, blocks: tuple[Block, ...], candidates: tuple[Block, ...]) -> np.ndarray:
+        """The candidates the robot can reach from ``blocks``: :meth:`robot.safety.Safety.reachable`.
+
+        The held block and the gripper sweep the whole commanded path (via point, descent, approach)
+        clear of the observed blocks and the task's obstacles, in one of the approach directions,
+        and the block lies in the workspace. The env removes the others before the policy chooses;
+        :meth:`execute` repeats the check on the chosen one and aborts the step if it fails.
+        """
+        return self.safety.reachable(candidates, blocks, task.obstacle_polygons)
+
     def execute(self, task: Task, blocks: tuple[Block, ...], command: Block) -> Execution:
         t0 = time.perf_counter()
         timings: dict[str, float] = {}
@@ -158,7 +168,9 @@ class RobotBackend(Backend):
             )
         with _timed(timings, "safety"):
             try:
-                approach = self.safety.check_command(command, marker_id, self.observed_blocks, self._ids)
+                approach = self.safety.check_command(
+                    command, marker_id, self.observed_blocks, self._ids, task.obstacle_polygons
+                )
             except SafetyError as exc:
                 return self._abort(info, t0, f"safety: {exc}")
         info["approach"] = approach

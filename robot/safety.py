@@ -4,13 +4,17 @@ Before a command :class:`Safety` checks, in the task frame (block units):
 
 * the block's polygon lies inside the workspace limits (default: the construction space);
 * the pose is finite and the shape known; the marker id is a block id not used yet;
-* the approach: the block travels in a straight line from an approach point
-  ``approach_height`` away to its target. The swept region (the hull of the block at both
-  ends) must not penetrate any observed block by more than ``clearance_tol``;
-  :meth:`Safety.plan_approach` tries the directions ``approach_angles_deg`` (0 = straight
-  down, positive = coming from the +x side) and returns the first clear one, or raises —
-  the collision that made the paper's task 4 fail. The approach point must stay below
-  ``max_approach_z``.
+* the path (:meth:`Safety.plan_approaches`), as ``robot/rapid/BBRL.mod`` commands it: from a
+  via point at height ``via_z`` straight down to an approach point ``approach_height`` from the
+  target, then straight to the target, and back the same way. The held block and every part of
+  the gripper's outline (:class:`robot.gripper.Gripper`, data in ``conf/env/robot.yaml``) sweep
+  both segments; no swept region may penetrate an observed block or an obstacle by more than
+  ``clearance_tol``. The directions ``approach_angles_deg`` (0 = straight down, positive =
+  coming from the +x side) are tried in order and the first clear one is taken, or the command
+  is refused — the collision that made the paper's task 4 fail. The approach point must stay
+  below ``max_approach_z``. :meth:`Safety.reachable` makes the same checks for a whole
+  candidate set: the robot backend's action mask (:meth:`robot.backend.RobotBackend.admissible`),
+  so that the policy is never offered a placement the robot cannot reach.
 
 After a placement :func:`Safety.detect_collapse` compares the observed assembly with
 the previous observation: a block that moved more than ``move_threshold`` (or turned
@@ -28,11 +32,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from bbrl import geometry as geo
 from bbrl import stability
-from bbrl.geometry import Block, Pose
+from bbrl.geometry import Array, Block, Pose
+from robot.gripper import Gripper, swept_separation
 from robot.markers import FIRST_REFERENCE_ID, is_block_id
 
 
@@ -65,8 +69,12 @@ class Safety:
         approach_height: length of the straight approach path to the target.
         approach_angles_deg: approach directions tried in order, degrees from vertical (+: from +x).
         max_approach_z: the highest allowed approach point.
-        clearance_tol: penetration of the approach path into observed blocks that is tolerated
+        clearance_tol: penetration of the swept path into observed blocks and obstacles that is tolerated
             (observed poses are noisy and placements are flush with neighbours).
+        via_z: the height of the via point's TCP (the held block's centroid), straight above the
+            approach point (``nViaZ``; the driver's ``via_z``); ``None``: only the approach segment is swept.
+        gripper: the tools' outlines in the task plane (:class:`robot.gripper.Gripper`); ``None``:
+            only the held block sweeps the path.
         move_threshold: a previously placed block that moved more than this is a collapse.
         turn_threshold_deg: one that turned more than this is a collapse.
         contact: the contact model of the workspace checks (``contact.tol``) and of the optional
@@ -82,6 +90,8 @@ class Safety:
     approach_angles_deg: tuple[float, ...] = (0.0, -30.0, 30.0, -60.0, 60.0)
     max_approach_z: float = 12.0
     clearance_tol: float = 0.05
+    via_z: float | None = None
+    gripper: Gripper | None = None
     move_threshold: float = 0.15
     turn_threshold_deg: float = 10.0
     contact: stability.ContactModel = stability.ContactModel(tol=0.03, angle_tol_deg=3.0)
@@ -99,6 +109,12 @@ class Safety:
             raise ValueError(f"z_limits must be (min, max) with min < max, got {self.z_limits}")
         if not self.approach_height > 0:
             raise ValueError(f"approach_height must be positive, got {self.approach_height}")
+        if self.via_z is not None and not (isinstance(self.via_z, int | float) and math.isfinite(self.via_z)):
+            raise ValueError(f"via_z must be a finite height (block units) or null, got {self.via_z!r}")
+        if self.gripper is not None and not isinstance(self.gripper, Gripper):
+            raise ValueError(f"gripper must be a robot.gripper.Gripper or null, got {type(self.gripper).__name__}")
+        if not self.clearance_tol >= 0:
+            raise ValueError(f"clearance_tol must be nonnegative, got {self.clearance_tol}")
         if not self.move_threshold > 0:
             raise ValueError(f"move_threshold must be positive, got {self.move_threshold}")
 
@@ -139,45 +155,140 @@ class Safety:
         a = math.radians(angle_deg)
         return (self.approach_height * math.sin(a), self.approach_height * math.cos(a))
 
-    def plan_approach(self, shape: str, pose: Pose, placed: Sequence[Block]) -> tuple[float, float]:
-        """The first approach offset ``(dx, dz)`` whose straight path to ``pose`` clears every observed block.
+    def reachable(self, candidates: Sequence[Block], placed: Sequence[Block], obstacles: Array | None = None) -> Array:
+        """Which ``candidates`` pass :meth:`check_pose` and have a clear path (:meth:`plan_approaches`); ``(n,)`` bool.
 
-        Raises :class:`SafetyError` naming, for each direction tried, the block in the way.
+        The action mask's reachability (:meth:`robot.backend.RobotBackend.admissible`): the same
+        checks as :meth:`check_command` makes after the choice, less the marker id's.
         """
-        poly = Block(shape, pose).polygon
+        if not candidates:
+            return np.zeros(0, bool)
+        polys = np.stack([b.polygon for b in candidates])
+        poses = np.array([(b.pose.x, b.pose.z, b.pose.theta) for b in candidates])
+        ok = np.isfinite(poses).all(1)
+        ok[ok] = self._inside(polys[ok])
+        found = np.zeros(len(candidates), bool)
+        if ok.any():
+            idx = np.flatnonzero(ok)
+            found[idx] = np.isfinite(self.plan_approaches([candidates[i] for i in idx], placed, obstacles)[:, 0])
+        return ok & found
+
+    def plan_approaches(
+        self, blocks: Sequence[Block], placed: Sequence[Block], obstacles: Array | None = None
+    ) -> Array:
+        """For each block, the first approach offset ``(dx, dz)`` whose whole path is clear; NaN where none is.
+
+        The path is the one ``robot/rapid/BBRL.mod`` commands: from the via point straight down
+        to the approach point, then straight to the target (and back the same way without the
+        block). The held block and every gripper part (:class:`robot.gripper.Gripper`) sweep it;
+        it is clear when no swept region penetrates a placed block or an obstacle by more than
+        ``clearance_tol``.
+        """
+        others = self._others(placed, obstacles)
+        out = np.full((len(blocks), 2), np.nan)
+        todo = np.arange(len(blocks))
+        shapes = np.array([b.shape for b in blocks], dtype=object)
+        poses = np.array([(b.pose.x, b.pose.z, b.pose.theta) for b in blocks], np.float64).reshape(-1, 3)
+        for angle in self.approach_angles_deg:
+            offset = np.asarray(self.approach_offset(angle))
+            for shape in dict.fromkeys(shapes[todo]):
+                idx = todo[shapes[todo] == shape]
+                sep, _, _ = self._path_separation(shape, poses[idx], offset, others)
+                clear = idx[sep.min(1, initial=np.inf) >= -self.clearance_tol]
+                out[clear] = offset
+            todo = todo[np.isnan(out[todo, 0])]
+            if not len(todo):
+                break
+        return out
+
+    def plan_approach(
+        self, shape: str, pose: Pose, placed: Sequence[Block], obstacles: Array | None = None
+    ) -> tuple[float, float]:
+        """The first approach offset ``(dx, dz)`` whose path to ``pose`` (:meth:`plan_approaches`) is clear.
+
+        Raises :class:`SafetyError` naming, for each direction tried, what is in the way, what hits it
+        (the held block or a gripper part) and on which segment (the approach or the descent from the via point).
+        """
+        others = self._others(placed, obstacles)
+        target = np.array([[pose.x, pose.z, pose.theta]])
         blocked = []
         for angle in self.approach_angles_deg:
             offset = self.approach_offset(angle)
-            hit = self._obstruction(poly, np.asarray(offset), placed)
-            if hit is None:
+            sep, which, labels = self._path_separation(shape, target, np.asarray(offset), others)
+            if sep.size == 0 or sep.min() >= -self.clearance_tol:
                 return offset
-            k, depth = hit
-            blocked.append(
-                f"{angle:+g}°: block {k} ({placed[k].shape} at ({placed[k].pose.x:.3f}, "
-                f"{placed[k].pose.z:.3f})) by {depth:.3f}"
-            )
+            j = int(np.argmin(sep[0]))
+            part, segment = labels[int(which[0, j])]
+            hit = f"hit by the {part} on the {segment} by {-sep[0, j]:.3f}"
+            blocked.append(f"{angle:+g}°: {self._describe(j, placed)} {hit}")
         raise SafetyError(
-            f"place: no clear approach to the {shape} at ({pose.x:.3f}, {pose.z:.3f}, {pose.theta:.1f}°) over "
-            f"{self.approach_height:g} (clearance_tol {self.clearance_tol:g}); in the way: " + "; ".join(blocked)
+            f"place: no clear approach to the {shape} at ({pose.x:.3f}, {pose.z:.3f}, {pose.theta:.1f}°) "
+            f"with an approach of {self.approach_height:g} (clearance_tol {self.clearance_tol:g}); "
+            "in the way: " + "; ".join(blocked)
         )
 
-    def _obstruction(self, poly: np.ndarray, offset: np.ndarray, placed: Sequence[Block]) -> tuple[int, float] | None:
-        """The first placed block the swept path penetrates by more than ``clearance_tol`` (index, depth)."""
-        if not placed:
-            return None
-        swept = np.concatenate([poly, poly + offset])
-        hull = swept[ConvexHull(swept).vertices]  # counter-clockwise
-        sep = geo.separation(hull[None], np.stack([b.polygon for b in placed]))[0]
-        worst = int(np.argmin(sep))
-        return (worst, float(-sep[worst])) if sep[worst] < -self.clearance_tol else None
+    def _describe(self, j: int, placed: Sequence[Block]) -> str:
+        if j < len(placed):
+            b = placed[j]
+            return f"block {j} ({b.shape} at ({b.pose.x:.3f}, {b.pose.z:.3f}))"
+        return f"obstacle {j - len(placed)}"
+
+    @staticmethod
+    def _others(placed: Sequence[Block], obstacles: Array | None) -> Array:
+        """The placed blocks' polygons, then the obstacles' (all have 4 vertices): ``(n, 4, 2)``."""
+        polys = [b.polygon for b in placed]
+        if obstacles is not None and len(obstacles):
+            polys.extend(np.asarray(obstacles, np.float64))
+        return np.stack(polys) if polys else np.zeros((0, 4, 2))
+
+    def _path_separation(
+        self, shape: str, poses: Array, offset: Array, others: Array
+    ) -> tuple[Array, Array, list[tuple[str, str]]]:
+        """Separation of everything that moves from each of ``others`` along the commanded path.
+
+        Returns ``(sep, which, labels)``: ``sep`` ``(n, m)`` the smallest over the moving parts and
+        segments, ``which`` ``(n, m)`` the index into ``labels`` (part, segment) that attains it.
+        """
+        n = len(poses)
+        if not len(others) or not n:
+            return np.full((n, len(others)), np.inf), np.zeros((n, len(others)), int), []
+        moving = [("held block", geo.transform(geo.SHAPES[shape].vertices, poses[:, 0], poses[:, 1], poses[:, 2]))]
+        if self.gripper is not None:
+            moving += [(f"gripper {name}", polys) for name, polys in self.gripper.outlines(shape, poses)]
+        segments = [("approach", np.zeros((n, 2)), np.broadcast_to(offset, (n, 2)))]
+        if self.via_z is not None:  # the descent from the via point, straight above the approach point
+            rise = np.maximum(self.via_z - (poses[:, 1] + offset[1]), 0.0)
+            down = np.stack([np.zeros(n), rise], -1)
+            segments.append(("descent from the via point", np.broadcast_to(offset, (n, 2)), down))
+        labels, seps = [], []
+        for part, polys in moving:
+            for segment, start, shift in segments:
+                labels.append((part, segment))
+                seps.append(swept_separation(polys + start[:, None, :], shift, others))
+        stacked = np.stack(seps)  # (k, n, m)
+        which = np.argmin(stacked, 0)
+        return np.take_along_axis(stacked, which[None], 0)[0], which, labels
+
+    def _inside(self, polys: Array) -> Array:
+        """Whether each ``(n, v, 2)`` block lies in the workspace and its approach point under ``max_approach_z``."""
+        (x0, x1), (z0, z1) = self.x_limits, self.z_limits
+        lo, hi = polys.min(1), polys.max(1)
+        tol = self.contact.tol
+        inside = (lo[:, 0] >= x0 - tol) & (hi[:, 0] <= x1 + tol) & (lo[:, 1] >= z0 - tol) & (hi[:, 1] <= z1 + tol)
+        return inside & (hi[:, 1] + self.approach_height <= self.max_approach_z)
 
     def check_command(
-        self, command: Block, marker_id: int, placed: Sequence[Block], used_ids: Sequence[int]
+        self,
+        command: Block,
+        marker_id: int,
+        placed: Sequence[Block],
+        used_ids: Sequence[int],
+        obstacles: Array | None = None,
     ) -> tuple[float, float]:
-        """All checks before one placement (pick, pose, approach); returns the approach offset ``(dx, dz)``."""
+        """All checks before one placement (pick, pose, path); returns the approach offset ``(dx, dz)``."""
         self.check_pick(command.shape, marker_id, used_ids)
         self.check_pose(command.shape, command.pose)
-        return self.plan_approach(command.shape, command.pose, placed)
+        return self.plan_approach(command.shape, command.pose, placed, obstacles)
 
     # --- after a placement ---------------------------------------------------------------
 

@@ -10,6 +10,29 @@ backend:
     approach_height: 1.0     # block units: straight approach path to the target
     max_approach_z: 12.0
     clearance_tol: 0.05
+    # The path BBRL.mod commands: via point at via_z (the held block's centroid, block units) straight
+    # above the approach point, straight MoveL down to it, straight MoveL to the target. The held
+    # block and the gripper's outline sweep all of it (robot/safety.py); robot=rws moves with this via_z.
+    via_z: 13.0
+    # The gripper's outline in the task plane, per tool (robot/gripper.py), in mm: convex parts in the
+    # tool frame (origin at the TCP = the held block's centroid on its front face, x and z along the
+    # block's axes at theta = 0; a part turns with the block, by the wrist's turn). Give every part of
+    # the tool that reaches into the layer of the blocks (between their front and back faces); a part
+    # behind the layer cannot touch the structure. MEASURE THESE ON YOUR GRIPPER.
+    # The shipped cell grips each block by its back face with the tool axis across the task plane
+    # (tool_orientation in conf/robot/rws.yaml; BBRL.mod's tools), so flange and tool body stay behind
+    # the layer and only the cup (a 30 mm bellows cup, inside both blocks' faces) reaches it.
+    # A tool that reaches the layer from above (e.g. an L-shaped arm over the block) adds its parts:
+    #   flange: [[-45, 40], [45, 40], [45, 70], [-45, 70]]   # 90 mm wide, 40-70 mm above the TCP
+    # but such a tool turns under a block turned past 90 degrees: it cannot place an inverted trapezoid.
+    gripper:
+      _target_: robot.gripper.Gripper
+      block_size_mm: 50.0     # the square block's side: the task frame's unit
+      tools:
+        square:
+          cup: [[15.0, 0.0], [10.6, 10.6], [0.0, 15.0], [-10.6, 10.6], [-15.0, 0.0], [-10.6, -10.6], [0.0, -15.0], [10.6, -10.6]]
+        trapezoid:
+          cup: [[15.0, 0.0], [10.6, 10.6], [0.0, 15.0], [-10.6, 10.6], [-15.0, 0.0], [-10.6, -10.6], [0.0, -15.0], [10.6, -10.6]]
     move_threshold: 0.15     # a placed block that moved more than this: collapse
     turn_threshold_deg: 10.0
     check_stability: false   # collapse = a block moved; true adds tolerant RBE on the observation

@@ -12,7 +12,7 @@ from bbrl.assembly import Assembly, Physics
 from bbrl.backend import ABORTED, PLACED, Backend
 from bbrl.geometry import Block, Pose
 from bbrl.stability import ContactModel
-from bbrl.tasks import load_known_solutions, task_by_name
+from bbrl.tasks import Obstacle, Task, load_known_solutions, task_by_name
 from robot.backend import RobotBackend
 from robot.cameras import SyntheticCamera
 from robot.drivers import DryRunDriver, PickError, SimDriver
@@ -205,3 +205,30 @@ def test_recorder_frame_shows_the_observed_blocks_where_the_camera_sees_them_and
     cv2.rectangle(mask, tuple(np.round(corners.min(0)).astype(int)), tuple(np.round(corners.max(0) + 40).astype(int)),
                   255, -1)  # fmt: skip
     assert (raw[mask == 0] == shown[mask == 0]).all()
+
+
+# An obstacle x -0.5..0.5, z 5.5..6.5 over the floor: a square on the floor at x = 0 cannot be
+# lowered past it from the via point (every approach direction leaves the descent at least 0.134
+# inside its column; tests/robot/test_robot_safety.py), the squares at x = +-0.5 come in at -+30 deg.
+UNDER = Task("under_a_beam", ((3.0, 0.5),), (Obstacle(0.0, 6.0, 1.0),), ("square",), 3)
+
+
+def test_an_unreachable_placement_is_not_in_the_robot_envs_action_mask():
+    cfg = _compose("sim")
+    env = config.env_from(cfg, tasks=[UNDER])
+    td = env.reset()
+    n = int(td["action_mask"].sum())
+    xs = sorted(round(float(x), 6) for x in td["candidate_params"][:n, 1])
+    # the floor grid x = -4.5, -4, ..., 4.5 (19 squares, all feasible), less the one under the obstacle
+    assert xs == [x for x in np.arange(-4.5, 4.51, 0.5).round(6).tolist() if x != 0.0]
+    assert not td["action_mask"][n:].any()
+
+
+def test_the_post_choice_check_still_aborts_an_unreachable_command():
+    cfg = _compose("sim")
+    backend = config.backend_from(cfg)
+    backend.reset(UNDER)
+    ex = backend.execute(UNDER, (), Block("square", Pose(0.0, 0.5)))
+    assert ex.status == ABORTED and "obstacle 0 hit by the held block" in ex.info["error"]
+    pair = (Block("square", Pose(0.0, 0.5)), Block("square", Pose(0.5, 0.5)))
+    assert backend.admissible(UNDER, (), pair).tolist() == [False, True]

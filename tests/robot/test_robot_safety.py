@@ -1,11 +1,18 @@
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
+from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from bbrl.geometry import Block, Pose
 from bbrl.stability import ContactModel
-from bbrl.tasks import load_known_solutions
+from bbrl.tasks import load_known_solutions, task_by_name
+from robot.gripper import Gripper
 from robot.safety import Safety, SafetyError
+
+ROOT = Path(__file__).resolve().parents[2]
 
 SQ = "square"
 
@@ -106,3 +113,91 @@ def test_tolerant_contact_accepts_a_slightly_noisy_but_standing_structure():
     noisy = {0: Block(SQ, Pose(0.01, 0.5, 0.5)), 1: Block(SQ, Pose(-0.02, 1.515, -0.8))}
     report = s.detect_collapse({0: noisy[0]}, noisy)
     assert not report.collapsed and report.stable
+
+
+# --- the whole commanded path, with a gripper that reaches the block layer from above ---------------
+# An L-shaped tool over a square held at theta = 0 (mm; block = 50 mm, top face at z = 25 mm):
+# cup x +-15, z 25..35; body x +-10, z 35..75; flange x +-45, z 75..95. In block units the
+# flange spans x +-0.9 and z 1.5..1.9 above the block's centroid.
+TOP_TOOL = {
+    "cup": [[-15, 25], [15, 25], [15, 35], [-15, 35]],
+    "body": [[-10, 35], [10, 35], [10, 75], [-10, 75]],
+    "flange": [[-45, 75], [45, 75], [45, 95], [-45, 95]],
+}
+
+
+def _top_gripper_safety(**kw):
+    return Safety(gripper=Gripper(50.0, {"square": TOP_TOOL, "trapezoid": TOP_TOOL}), via_z=13.0, **kw)
+
+
+def _column(x, height):
+    return [Block(SQ, Pose(x, 0.5 + k)) for k in range(height)]
+
+
+def test_a_slot_between_two_tall_columns_narrower_than_the_flange_is_unreachable():
+    # Columns 4 tall at x = +-1.2: a gap of 1.4 (faces at +-0.7). The block (1 wide) fits, the
+    # flange (1.8 wide, at z 2.0..2.4 when the block is down) does not: it cuts 0.9 - 0.7 = 0.2 into each.
+    placed = _column(-1.2, 4) + _column(1.2, 4)
+    target = Block(SQ, Pose(0.0, 0.5))
+    s = _top_gripper_safety()
+    assert not s.reachable([target], placed)[0]
+    hit = r"\+0°: block \d \(square at \(-?1.200, 2.500\)\) hit by the gripper flange .* by 0.200"
+    with pytest.raises(SafetyError, match=hit):
+        s.plan_approach(SQ, target.pose, placed)
+    # the held block alone would pass (0.2 clear on each side)
+    assert Safety(via_z=13.0).reachable([target], placed)[0]
+
+
+def test_the_same_slot_between_columns_wider_than_the_flange_is_reachable_straight_down():
+    placed = _column(-1.5, 4) + _column(1.5, 4)  # faces at +-1.0: 0.1 clear of the flange
+    s = _top_gripper_safety()
+    assert s.reachable([Block(SQ, Pose(0.0, 0.5))], placed)[0]
+    assert s.plan_approach(SQ, Pose(0.0, 0.5), placed) == pytest.approx((0.0, 1.0))
+
+
+@pytest.mark.parametrize(("height", "reachable"), [(1, True), (2, True), (3, False)])
+def test_a_block_beside_a_taller_neighbour_is_unreachable_once_the_neighbour_reaches_the_flange(height, reachable):
+    # Target square on the floor at x = 0, touching a neighbour column at x = 1 (its face at x = 0.5).
+    # The flange, 0.9 to each side, sits 2.0..2.4 high when the block is down: a neighbour 2 tall
+    # (top at 2.0) just touches it, 3 tall cuts 0.4 into it. Body and cup (0.2 and 0.3 wide) clear any height.
+    s = _top_gripper_safety()
+    assert s.reachable([Block(SQ, Pose(0.0, 0.5))], _column(1.0, height))[0] == reachable
+
+
+def test_the_descent_from_the_via_point_is_swept_against_obstacles():
+    # An obstacle x -0.5..0.5, z 5.5..6.5 hangs over the target (0, 0.5). Every approach with
+    # height 1 leaves the via descent inside its column: straight down by 1.0, +-30 deg by
+    # 0.5, +-60 deg by 1 - sin 60 = 0.134 (> clearance_tol).
+    obstacle = np.array([[[-0.5, 5.5], [0.5, 5.5], [0.5, 6.5], [-0.5, 6.5]]])
+    s = Safety(via_z=13.0)
+    hit = r"-60°: obstacle 0 hit by the held block on the descent from the via point by 0.134"
+    with pytest.raises(SafetyError, match=hit):
+        s.plan_approach(SQ, Pose(0.0, 0.5), [], obstacle)
+    assert Safety().plan_approach(SQ, Pose(0.0, 0.5), [], obstacle) == pytest.approx((0.0, 1.0))  # no via point
+    # approach height 1.5: at -60 deg the descent is 1.5 sin 60 = 1.299 to the side, clear of the obstacle
+    far = Safety(via_z=13.0, approach_height=1.5).plan_approach(SQ, Pose(0.0, 0.5), [], obstacle)
+    assert far == pytest.approx((-1.5 * math.sin(math.radians(60)), 0.75))
+
+
+def test_reachable_agrees_with_plan_approach_block_by_block():
+    s = _top_gripper_safety()
+    placed = _column(-1.2, 4) + _column(1.2, 2)
+    candidates = [Block(SQ, Pose(x, 0.5)) for x in np.arange(-4.5, 4.6, 0.5)] + [Block(SQ, Pose(4.9, 0.5))]
+    mask = s.reachable(candidates, placed)
+    for block, ok in zip(candidates, mask, strict=True):
+        try:
+            s.check_pose(block.shape, block.pose)
+            s.plan_approach(block.shape, block.pose, placed)
+            expected = True
+        except SafetyError:
+            expected = False
+        assert ok == expected, block
+    assert not mask[-1] and mask.any() and not mask.all()
+
+
+def test_every_known_solution_passes_the_configured_path_checks():
+    cfg = OmegaConf.load(ROOT / "conf/env/robot.yaml").backend.safety
+    s = Safety(via_z=cfg.via_z, gripper=instantiate(cfg.gripper, _convert_="all"), clearance_tol=cfg.clearance_tol)
+    for name, blocks in load_known_solutions().items():
+        for k, b in enumerate(blocks):
+            s.check_command(b, k, blocks[:k], list(range(k)), task_by_name(name[:3]).obstacle_polygons)
