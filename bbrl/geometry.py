@@ -91,9 +91,10 @@ def polygon_centroids(polys: Array) -> Array:
     xn, zn = _next(x), _next(z)
     cross = x * zn - xn * z
     area = 0.5 * cross.sum(-1)
-    cx = ((x + xn) * cross).sum(-1) / (6.0 * area)
-    cz = ((z + zn) * cross).sum(-1) / (6.0 * area)
-    return np.stack([cx, cz], -1)
+    out = np.empty(area.shape + (2,))  # np.stack's values, without its overhead
+    out[..., 0] = ((x + xn) * cross).sum(-1) / (6.0 * area)
+    out[..., 1] = ((z + zn) * cross).sum(-1) / (6.0 * area)
+    return out
 
 
 def _centred(vertices: list[tuple[float, float]]) -> Array:
@@ -178,7 +179,7 @@ def faces(polys: Array) -> Faces:
     edge = end - start
     length = np.sqrt(_dot(edge, edge))  # np.linalg.norm's own arithmetic, without its overhead
     tangent = edge / length[..., None]
-    normal = np.stack([tangent[..., 1], -tangent[..., 0]], -1)
+    normal = np.concatenate((tangent[..., 1:], -tangent[..., :1]), -1)  # (t_z, -t_x), without np.stack's overhead
     return Faces(start, end, tangent, normal, length)
 
 
@@ -448,11 +449,12 @@ def floor_interfaces(
         np.maximum(np.abs(f.start[..., 1]), np.abs(f.end[..., 1])) <= tol
     )
     k, e = np.nonzero(down)
-    p0 = f.start[k, e].copy()
-    p1 = f.end[k, e].copy()
+    p0 = f.start[k, e]  # fancy indexing copies
+    p1 = f.end[k, e]
     p0[:, 1] = 0.0
     p1[:, 1] = 0.0
-    normal = np.tile([0.0, 1.0], (len(k), 1))
+    normal = np.zeros((len(k), 2))
+    normal[:, 1] = 1.0
     return Interfaces(np.full(len(k), -1, np.int64), np.asarray(index)[k], p0, p1, normal)
 
 

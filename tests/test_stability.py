@@ -415,6 +415,35 @@ def test_check_takes_the_same_decisions_on_arrays_lists_and_mixed_vertex_counts(
         assert c.margin == pytest.approx(a.margin, abs=1e-7)
 
 
+def test_the_compiled_nnls_returns_exactly_what_scipys_public_nnls_returns():
+    from scipy.optimize import nnls as public_nnls
+
+    rng = np.random.default_rng(3)
+    for m, n in [(3, 4), (12, 20), (30, 44), (9, 4)]:
+        A = rng.normal(size=(n, m)).T  # a transposed (not C-contiguous) view, as StabilityContext passes
+        w = rng.normal(size=m)
+        x, rnorm = solver_module.nnls(A, w, 50 * n)
+        x_pub, rnorm_pub = public_nnls(A, w, maxiter=50 * n)
+        assert np.array_equal(x, x_pub) and rnorm == rnorm_pub
+    A = rng.normal(size=(30, 40))
+    with pytest.raises(RuntimeError, match="Maximum number of iterations"):  # as the public function says
+        solver_module.nnls(A, A @ np.abs(rng.normal(size=40)), 1)
+
+
+def test_block_columns_equal_the_general_column_writer():
+    # block_columns (every block present, in order) against interface_columns with the blocks' rows shuffled
+    rng = np.random.default_rng(5)
+    for polys in random_stacks(30, seed=6):
+        system = stability.equilibrium_matrices(np.stack(polys), ContactModel(side_mu=0.0))
+        n = len(polys)
+        order = rng.permutation(n)
+        mu = ContactModel(side_mu=0.0).friction(system.interfaces.normal)
+        cols = stability.interface_columns(system.interfaces, geo.polygon_centroids(np.stack(polys)),
+                                           order * 3, 3 * n, mu)  # fmt: skip
+        rows = (order[:, None] * 3 + np.arange(3)).ravel()
+        assert np.array_equal(cols[rows], system.A)
+
+
 def test_overlaps_are_reported_for_the_first_pair_in_index_order():
     polys = [sq(0, 0.5), sq(3, 0.5), sq(3.5, 0.5), sq(0.5, 0.5)]  # pairs (0, 3) and (1, 2) overlap
     with pytest.raises(stability.InvalidAssemblyError, match="polygons 0 and 3 overlap"):

@@ -73,8 +73,8 @@ def _polygon(i: int, poly: object, tol: float) -> Array:
     return arr
 
 
-def _stacked(polygons: list | tuple | Array, tol: float) -> tuple[Array, Array] | None:
-    """All polygons as one ``(n, v, 2)`` array, with their areas, when the polygon-by-polygon path would pass them.
+def _stacked(polygons: list | tuple | Array, tol: float) -> tuple[Array, Array, geo.Faces] | None:
+    """All polygons as one ``(n, v, 2)`` array, with areas and faces, when the polygon-by-polygon path would pass them.
 
     That is: equal vertex counts, every test of :func:`_polygon` passed, nothing to merge.
     Else None, and that path decides.
@@ -86,14 +86,19 @@ def _stacked(polygons: list | tuple | Array, tol: float) -> tuple[Array, Array] 
     if arr.ndim != 3 or arr.shape[1] < 3 or arr.shape[2] != 2 or not np.isfinite(arr).all():
         return None
     area = geo.polygon_dot_areas(arr)
-    if (np.abs(area) <= 1e-12).any():
-        return None
-    if (area < 0).any():
+    if not area.min() > 1e-12:  # some polygon clockwise or of zero area (one test for the common case)
+        if (np.abs(area) <= 1e-12).any():
+            return None
         arr = np.where((area < 0)[:, None, None], arr[:, ::-1], arr)
         area = geo.polygon_dot_areas(arr)  # the areas of the reoriented polygons, as the general path has them
-    if (_turns(arr)[0] <= STRAIGHT).any() or (arr[..., 1].min(1) < -tol).any():
-        return None  # redundant vertices to merge, or an error to report
-    return arr, area
+    if arr[..., 1].min() < -tol:
+        return None  # below the floor: an error to report
+    f = geo.faces(arr)
+    edge = f.end - f.start  # :func:`_turns`'s edges
+    into = np.concatenate((edge[:, -1:], edge[:, :-1]), 1)
+    if (into[..., 0] * edge[..., 1] - into[..., 1] * edge[..., 0] <= STRAIGHT).any():
+        return None  # redundant vertices to merge, or a reflex vertex to report
+    return arr, area, f
 
 
 def _no_overlap(groups: list[tuple[Array, np.ndarray]], tol: float) -> None:
@@ -174,10 +179,9 @@ def _fast_system(polygons: object, contact: ContactModel) -> EquilibriumSystem |
     stacked = _stacked(polygons, contact.tol)
     if stacked is None:
         return None
-    polys, areas = stacked
+    polys, areas, f = stacked
     n, tol = len(polys), contact.tol
     idx = np.arange(n)
-    f = geo.faces(polys)
     boxes = geo.bounding_boxes(polys)
     gap = geo.box_gaps(boxes, boxes)
     i, j = geo.near_pairs(gap, tol, idx, idx, upper_only=True)

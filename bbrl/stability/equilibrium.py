@@ -50,6 +50,54 @@ def wrench(r: Array, p: Array, centre: Array) -> Array:
     return np.concatenate([r, cross2(p - centre, r)[..., None]], -1)
 
 
+#: The sign of the tangential part of each column's ray (rays n + mu t, n - mu t at each end point).
+_RAY_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def _ray_components(ifaces: Interfaces, mu: float | Array) -> Array:
+    """Effect of each column on block ``b`` of its interface: ``(m, 3, 4)``, the moment row left unset.
+
+    Rays ``n ± mu t`` with ``t = (-n_z, n_x)``: x components ``n_x ∓ mu n_z``, z components ``n_z ± mu n_x``
+    (``a - (-b)`` is exactly ``a + b``, so the signs may multiply).
+    """
+    m = len(ifaces)
+    mu_t = np.broadcast_to(np.asarray(mu, np.float64), (m,))[:, None] * ifaces.normal[:, ::-1]  # mu (n_z, n_x)
+    mu_t[:, 0] = -mu_t[:, 0]  # mu t = (-mu n_z, mu n_x)
+    wb = np.empty((m, 3, 4))  # (force x, force z, moment) x (column)
+    wb[:, :2] = ifaces.normal[:, :, None] + mu_t[:, :, None] * _RAY_SIGN
+    return wb
+
+
+def _column_points(ifaces: Interfaces) -> tuple[Array, Array]:
+    """The x and z of the point of each column: ``(m, 4)`` each (points 0, 0, 1, 1)."""
+    points = np.concatenate((ifaces.p0, ifaces.p0, ifaces.p1, ifaces.p1), 1).reshape(len(ifaces), 4, 2)
+    return points[..., 0], points[..., 1]
+
+
+def block_columns(ifaces: Interfaces, centroids: Array, mu: float | Array) -> Array:
+    """All columns of ``A`` for ``n`` blocks in order (block ``k`` in rows ``3k .. 3k + 2``): ``(3 n, 4 m)``.
+
+    :func:`interface_columns` with every block present, written as (block, component,
+    interface, column) slices.
+    """
+    n, m = len(centroids), len(ifaces)
+    out = np.zeros((n + 1, 3, m, 4))  # one block more: the floor's (a = -1), dropped at the end
+    if m == 0:
+        return out[:n].reshape(3 * n, 0)
+    wb = _ray_components(ifaces, mu)
+    x, z = _column_points(ifaces)
+    fx, fz = wb[:, 0], wb[:, 1]
+    im = np.arange(m)
+    c = centroids[ifaces.b]
+    wb[:, 2] = (x - c[:, :1]) * fz - (z - c[:, 1:]) * fx
+    out[ifaces.b, :, im] = 0.0 + wb  # 0.0 +: the same signed zeros as adding into zeros
+    c = centroids[ifaces.a]  # the floor (-1) picks the last block's centroid: it lands in the dropped block
+    wa = -wb
+    wa[:, 2] = -((x - c[:, :1]) * fz - (z - c[:, 1:]) * fx)
+    out[ifaces.a, :, im] = 0.0 + wa
+    return out[:n].reshape(3 * n, 4 * m)
+
+
 def interface_columns(
     ifaces: Interfaces, centroids: Array, row_of: NDArray[np.int64], n_rows: int, mu: float | Array
 ) -> Array:
@@ -58,31 +106,14 @@ def interface_columns(
     The arithmetic of :func:`contact_rays` and :func:`wrench`, written out per coordinate.
     """
     m = len(ifaces)
+    if n_rows % 3 == 0 and len(row_of) * 3 == n_rows and (row_of == np.arange(0, n_rows, 3)).all():
+        return block_columns(ifaces, centroids, mu)  # every block present, in order
     cols = np.zeros((n_rows, 4 * m))
     if m == 0:
         return cols
-    nx, nz = ifaces.normal[:, 0], ifaces.normal[:, 1]
-    mu_nz, mu_nx = mu * nz, mu * nx  # rays n ± mu t with t = (-n_z, n_x)
-    wb = np.empty((m, 3, 4))  # effect of each column on block b: (force x, force z, moment) x (column)
-    wb[:, 0, 0::2], wb[:, 0, 1::2] = (nx - mu_nz)[:, None], (nx + mu_nz)[:, None]
-    wb[:, 1, 0::2], wb[:, 1, 1::2] = (nz + mu_nx)[:, None], (nz - mu_nx)[:, None]
-    points = np.stack([ifaces.p0, ifaces.p1], 1)[:, [0, 0, 1, 1]]  # (m, 4, 2): the point of each column
-    x, z = points[..., 0], points[..., 1]
+    wb = _ray_components(ifaces, mu)
+    x, z = _column_points(ifaces)
     fx, fz = wb[:, 0], wb[:, 1]
-    if n_rows % 3 == 0 and len(row_of) * 3 == n_rows and (row_of == np.arange(0, n_rows, 3)).all():
-        # every block present, in order: write (block, component, interface, column) slices directly
-        out = np.zeros((n_rows // 3, 3, m, 4))
-        im = np.arange(m)
-        c = centroids[ifaces.b]
-        wb[:, 2] = (x - c[:, :1]) * fz - (z - c[:, 1:]) * fx
-        out[ifaces.b, :, im] = 0.0 + wb  # 0.0 +: the same signed zeros as adding into zeros
-        k = np.nonzero(ifaces.a >= 0)[0]
-        if len(k):
-            c = centroids[ifaces.a[k]]
-            wa = -wb[k]
-            wa[:, 2] = -((x[k] - c[:, :1]) * fz[k] - (z[k] - c[:, 1:]) * fx[k])
-            out[ifaces.a[k], :, im[k]] = 0.0 + wa
-        return out.reshape(n_rows, 4 * m)
     col = np.arange(4 * m).reshape(m, 4)
     for side, sign in ((ifaces.b, 1.0), (ifaces.a, -1.0)):
         valid = side >= 0
@@ -125,12 +156,12 @@ def assemble(centroids: Array, areas: Array, ifaces: Interfaces, contact: Contac
     n = len(areas)
     ifaces = ifaces.inset(contact.inset)
     weights = contact.density * areas
-    A = interface_columns(ifaces, centroids, np.arange(n) * 3, 3 * n, contact.friction(ifaces.normal))
+    A = block_columns(ifaces, centroids, contact.friction(ifaces.normal))
     w = np.zeros(3 * n)
     h = np.zeros(3 * n)
     w[1::3] = weights
     h[0::3] = weights
-    touched = np.zeros(n, bool)
+    touched = np.zeros(n + 1, bool)  # one slot more: the floor's -1
     touched[ifaces.b] = True
-    touched[ifaces.a[ifaces.a >= 0]] = True
-    return EquilibriumSystem(A, w, h, ifaces, unsupported=bool(n and not touched.all()))
+    touched[ifaces.a] = True
+    return EquilibriumSystem(A, w, h, ifaces, unsupported=bool(n and not touched[:n].all()))

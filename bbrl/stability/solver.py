@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import clarabel
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import nnls
+from scipy.optimize import nnls as _checked_nnls
+
+try:  # the compiled solver behind scipy.optimize.nnls (the same code and arguments, without the wrapper)
+    from scipy.optimize._nnls import _nnls as _compiled_nnls
+except ImportError:  # pragma: no cover - another scipy layout: the public function
+    _compiled_nnls = None
 
 from bbrl.geometry import Array
 from bbrl.stability.equilibrium import EquilibriumSystem
@@ -45,6 +51,22 @@ class StabilityResult:
 KKT_RTOL = 1e-9
 
 
+def nnls(A: Array, w: Array, maxiter: int) -> tuple[Array, float]:
+    """``scipy.optimize.nnls(A, w, maxiter=maxiter)`` for finite float64 arrays: ``(x, rnorm)``.
+
+    The public function first copies and scans its inputs for NaN and infinity (``asarray_chkfinite``),
+    which took 0.03 of a 0.08 ms solve at 10 blocks; matrices assembled from validated polygons are
+    finite, so the compiled solver is called on them directly. Raises ``RuntimeError`` when the
+    iteration limit is reached, as the public function does.
+    """
+    if _compiled_nnls is None:  # pragma: no cover
+        return _checked_nnls(A, w, maxiter=maxiter)
+    x, rnorm, info = _compiled_nnls(np.ascontiguousarray(A, np.float64), np.ascontiguousarray(w, np.float64), maxiter)
+    if info == 3:
+        raise RuntimeError("Maximum number of iterations reached.")
+    return x, rnorm
+
+
 def feasibility(A: Array, w: Array) -> tuple[str, float]:
     """Decide ``exists alpha >= 0: A alpha = w`` by NNLS: ``(status, relative residual)``.
 
@@ -66,7 +88,7 @@ def feasible_point(A: Array, w: Array) -> tuple[str, float, Array | None]:
         return UNSTABLE, 1.0, None
     scale = math.sqrt(float(w.dot(w))) or 1.0  # np.linalg.norm, without its overhead
     try:
-        x, _ = nnls(A, w, maxiter=50 * A.shape[1])
+        x, _ = nnls(A, w, 50 * A.shape[1])
     except RuntimeError:
         return _feasibility_lp(A, w)
     r = A @ x - w
@@ -180,6 +202,12 @@ def _margin_constraints(A: Array, h: Array) -> sp.csc_matrix:
     return sp.csc_matrix((data, indices, indptr), shape=(2 * m + 2 * n + 2, 2 * (n + 1)))
 
 
+@functools.lru_cache(maxsize=64)
+def _zero_objective(nv: int) -> sp.csc_matrix:
+    """The all-zero quadratic term ``P`` of an LP in ``nv`` variables (clarabel copies it; never modified)."""
+    return sp.csc_matrix((np.zeros(0), np.zeros(0, np.int32), np.zeros(nv + 1, np.int32)), shape=(nv, nv))
+
+
 def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
     """Solve the margin LP: ``(LP outcome, lambda_right, lambda_left)`` in one clarabel call.
 
@@ -197,9 +225,8 @@ def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
     q = np.zeros(nv)
     q[lam] = -1.0
     cones = [clarabel.ZeroConeT(2 * m), clarabel.NonnegativeConeT(2 * n + 2)]
-    P = sp.csc_matrix((np.zeros(0), np.zeros(0, np.int32), np.zeros(nv + 1, np.int32)), shape=(nv, nv))
     try:
-        sol = clarabel.DefaultSolver(P, q, Ac, b, cones, _settings()).solve()
+        sol = clarabel.DefaultSolver(_zero_objective(nv), q, Ac, b, cones, _settings()).solve()
     except Exception:  # noqa: BLE001
         return LP_FAILED, 0.0, 0.0
     outcome = _lp_outcome(sol)
