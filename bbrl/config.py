@@ -67,6 +67,7 @@ class FeaturesConfig:
     cost: float = MISSING
     target_radius_px: int = MISSING
     target_channel: str = MISSING
+    reach_bonus: float = MISSING
 
 
 @dataclass
@@ -217,7 +218,8 @@ def physics_from(cfg: DictConfig | PhysicsConfig) -> Physics:
 def features_from(cfg: DictConfig | FeaturesConfig) -> FeatureSpec:
     """The :class:`~bbrl.features.FeatureSpec` of a ``features`` config."""
     return FeatureSpec(size=int(cfg.size), sigma=float(cfg.sigma), cost=float(cfg.cost),
-                       target_radius_px=int(cfg.target_radius_px), target_channel=str(cfg.target_channel))  # fmt: skip
+                       target_radius_px=int(cfg.target_radius_px), target_channel=str(cfg.target_channel),
+                       reach_bonus=float(cfg.reach_bonus))  # fmt: skip
 
 
 def backend_from(cfg: DictConfig, **overrides: Any) -> Backend:

@@ -12,12 +12,13 @@ Specs (``d = 64``, ``K = k_max``, ``B = block_capacity``)::
 
     observation:  state            float32 (d, d)      ψ(S) = Σ φ(A_i)
                   task             float32 (2, d, d)   ξ(T): obstacles, targets
-                  reward_field     float32 (d, d)      ρ(T)
+                  reward_field     float32 (2, d, d)   w(T): ρ(T) and the reach weight (bbrl.features)
                   candidates       bool    (K, d, d)   φ of every feasible placement, zero-padded
                   action_mask      bool    (K,)        which candidate slots are real
                   candidate_params float64 (K, 4)      shape index, x, z, theta (degrees)
                   candidate_ends   bool    (K,)        placing it surely ends the episode (reaches every
                                                        target, or uses the last block of the budget)
+                  candidate_reach  int64   (K,)        how many targets not yet reached it reaches (exact)
                   blocks           float64 (B, 4)      the placed blocks (same layout), zero-padded
                   n_blocks         int64   (1,)
                   targets_reached  int64   (1,)        how many targets are reached
@@ -28,7 +29,8 @@ Specs (``d = 64``, ``K = k_max``, ``B = block_capacity``)::
                                                        (timings, offsets, camera frame...); ``{}`` after a reset
                   collapse_reason  non-tensor str      why the last step ended as a collapse; ``""`` otherwise
     action:       action           int64   ()          index into the candidates
-    reward:       reward           float32 (1,)        r(A, T) = ⟨φ(A), ρ(T)⟩ of the block as executed
+    reward:       reward           float32 (1,)        r = ⟨φ(S, A), w(T)⟩ of the block as executed: the
+                                                       field's cost over its area + B per target newly reached
     done:         done, terminated, truncated  bool (1,)
 
 ``terminated`` when every target is reached, when no feasible placement is left, when the
@@ -149,12 +151,13 @@ class AssemblyEnv(EnvBase):
         self.observation_spec = Composite(
             state=Unbounded((d, d), dtype=torch.float32, device=dev),
             task=Unbounded((2, d, d), dtype=torch.float32, device=dev),
-            reward_field=Unbounded((d, d), dtype=torch.float32, device=dev),
+            reward_field=Unbounded((len(features.CHANNELS), d, d), dtype=torch.float32, device=dev),
             candidates=Binary(shape=(k, d, d), dtype=torch.bool, device=dev),
             action_mask=Binary(n=k, dtype=torch.bool, device=dev),
             # float64: poses must round-trip exactly (contacts are decided at 1e-6 block units).
             candidate_params=Unbounded((k, 4), dtype=torch.float64, device=dev),
             candidate_ends=Binary(n=k, dtype=torch.bool, device=dev),
+            candidate_reach=Bounded(0, n_t, (k,), dtype=torch.int64, device=dev),
             blocks=Unbounded((b, 4), dtype=torch.float64, device=dev),
             n_blocks=Bounded(0, b, (1,), dtype=torch.int64, device=dev),
             targets_reached=Bounded(0, n_t, (1,), dtype=torch.int64, device=dev),
@@ -181,7 +184,7 @@ class AssemblyEnv(EnvBase):
 
     @property
     def reward_fields(self) -> torch.Tensor:
-        """ρ(T) of every task, ``(n_tasks, d, d)`` float32 (the ``reward_field`` observation, by ``task_index``)."""
+        """w(T) of every task, ``(n_tasks, 2, d, d)`` float32 (the ``reward_field`` observation, by ``task_index``)."""
         return torch.from_numpy(np.stack(self._reward_fields))
 
     def get_extra_state(self) -> dict[str, object]:
@@ -247,8 +250,10 @@ class AssemblyEnv(EnvBase):
         else:
             img = features.rasterize(ex.executed.polygon[None], self.feature_spec)[0]
             self._state_img = features.state_image(Assembly(task, ex.blocks).polygons, self.feature_spec)
-        reward = float(features.rewards(img[None], self._reward_fields[self.task_index])[0])
+        before = self.assembly.reached()
         self.assembly = Assembly(task, ex.blocks)
+        newly = int((self.assembly.reached() & ~before).sum())
+        reward = float(features.rewards(img[None], self._reward_fields[self.task_index], [newly])[0])
         self.last_collapse_reason = str(ex.info.get("collapse_reason", "backend")) if ex.collapsed else None
         if not exact and not ex.collapsed:
             self.last_collapse_reason = self._observed_state_problem()
@@ -310,15 +315,18 @@ class AssemblyEnv(EnvBase):
         self.last_timing["feasible_s"] = t1 - t0
         self.last_timing["render_s"] = time.perf_counter() - t1
 
-    def _candidate_ends(self, polygons: np.ndarray) -> np.ndarray:
-        """For each candidate polygon: would placing it surely end the episode (targets or block budget)?"""
+    def _candidate_ends_and_reach(self, polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per candidate polygon: does placing it surely end the episode, and how many missing targets it reaches.
+
+        It ends the episode when it reaches every missing target or uses the last block of the budget.
+        """
         task = self.assembly.task
-        if len(self.assembly) + 1 >= task.max_blocks:
-            return np.ones(len(polygons), bool)
         missing = task.target_array[~self.assembly.reached()]
         if len(missing) == 0:
-            return np.ones(len(polygons), bool)
-        return geo.contains_points(polygons, missing).all(1)
+            return np.ones(len(polygons), bool), np.zeros(len(polygons), np.int64)
+        inside = geo.contains_points(polygons, missing)
+        ends = inside.all(1) | (len(self.assembly) + 1 >= task.max_blocks)
+        return ends, inside.sum(1).astype(np.int64)
 
     def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
         out = self._observation(outcome)
@@ -348,10 +356,12 @@ class AssemblyEnv(EnvBase):
         self.action_spec.update_mask(mask if n_c else None)
         cparams = torch.zeros((k, 4), dtype=torch.float64)
         ends = torch.zeros(k, dtype=torch.bool)
+        reach = torch.zeros(k, dtype=torch.int64)
         if n_c:
             c = fs.candidates
             cparams[:n_c] = torch.from_numpy(np.concatenate([c.shape[:, None], c.pose], 1))
-            ends[:n_c] = torch.from_numpy(self._candidate_ends(c.polygon))
+            e, r = self._candidate_ends_and_reach(c.polygon)
+            ends[:n_c], reach[:n_c] = torch.from_numpy(e), torch.from_numpy(r)
         blocks = torch.zeros((b, 4), dtype=torch.float64)
         nb = len(self.assembly)
         blocks[:nb] = torch.from_numpy(block_params(self.assembly.blocks)[:b])
@@ -366,6 +376,7 @@ class AssemblyEnv(EnvBase):
                 "action_mask": mask,
                 "candidate_params": cparams,
                 "candidate_ends": ends,
+                "candidate_reach": reach,
                 "blocks": blocks,
                 "n_blocks": torch.tensor([nb], dtype=torch.int64),
                 "targets_reached": torch.tensor([reached], dtype=torch.int64),

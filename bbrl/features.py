@@ -15,27 +15,35 @@ All images are ``d × d`` (default ``d = 64``) over the construction space, pixe
   smooth target field ``G`` below (peak 1 at each target; the network then sees how far
   every pixel is from a target), or with ``target_channel="marks"`` a ``(2 r + 1)²``-pixel
   square around each target (``r = target_radius_px``).
-* **ρ(T)** = ``(G - C) / a`` with ``G = max_t exp(-‖p - t‖² / (2 σ²))`` at every pixel
-  centre ``p``: each target convolved with a unit-peak Gaussian of width ``σ`` (block units),
-  combined by the maximum (the nearest target counts), minus a constant ``C``, divided
-  by ``a`` = pixels per unit block area (``(d / 10)²`` = 40.96), so that r(A, T) is in units
-  of block area: a unit square on a target costs about ``1 - G ≈ 0`` and one far from every
-  target costs ``C``.
+* **φ(S, A)** has two channels (``CHANNELS``): 0, ``occupancy``, the block image φ(A) above; 1,
+  ``reach``, the same pixels scaled so that they sum to ``a`` per target that the block newly
+  reaches (``a`` = pixels per unit block area; a block reaches a target that lies in or on it,
+  decided exactly from the polygon, as the task's success test does). The env reports that
+  count per candidate (``candidate_reach``); :func:`action_features` builds the two channels.
+* **w(T)** (the env's ``reward_field``, ``(2, d, d)``): channel 0 is ρ(T) = ``(G - C) / a`` with
+  ``G = max_t exp(-‖p - t‖² / (2 σ²))`` at every pixel centre ``p`` (each target convolved with a
+  unit-peak Gaussian of width ``σ`` block units, combined by the maximum, minus a constant ``C``),
+  channel 1 the constant ``B / a`` (``B`` = ``reach_bonus``). Both are in units of block area, so
+  the reward r(S, A, T) = ⟨φ(S, A), w(T)⟩ = mean of ``G - C`` over the block's area + ``B`` × the
+  targets it newly reaches. Successor features keep both channels: Ψ = E[Σ γ^k φ(S_k, A_k)],
+  Q = ⟨Ψ, w⟩.
 
-Why ``C = 1`` and ``σ = 2`` (defaults). A block's reward is the mean of ``G - C`` over its
-area (``G`` the target field, at most 1). The episode ends when every target is reached,
-so any positive reward near a target would pay the return-maximising policy to keep
-placing blocks around a target before reaching it: with ``σ = 1.5`` a unit square just
-below a target averages ``G = 0.79``, one touching it at a corner ``G = 0.77``, and with two
-targets 2 blocks apart the summed fields reach 1.6 between them (measured; with ``C = 0.8``
-a trained agent solved t10 in 8 blocks instead of 3 and earned a positive return). With
-``C = 1`` and ``G <= 1`` no block ever earns more than 0, so every block costs, fewer
-blocks is always better, and reaching the targets (which ends the episode) is the only
-way to stop paying. With costs only, ``σ`` no longer trades off against hovering and can be
-chosen for reach: ``σ = 2`` leaves a gradient at the foot of the tallest benchmark tower
-(``G = 0.08`` 4.5 blocks below a target and 0.32 at 3 blocks, against 0.01 and 0.14 with
-``σ = 1.5``, where the greedy policy placed its first blocks anywhere along the floor),
-while keeping the fields of targets 5–6 blocks apart distinct.
+Why the reach channel. With the field alone (``B = 0``, the paper's ρ with ``C = 1``) every reward
+is ≤ 0 and running out of blocks ends the costs just as reaching the targets does: a
+return-maximising search (``python -m bbrl.objective``) finds failures that beat the best
+solution on several benchmark tasks (a few blocks parked next to the targets, discounted by
+γ^k, cost less than the tall structure that reaches them). A reach bonus drawn into the image
+does not fix this, since targets sit on block edges and corners and a block that reaches one
+collects only part of a narrow Gaussian's mass; the exact count does. ``B`` is chosen with the
+objective check so that solving beats the best failure found on every task by a clear margin
+(table in the README and ``outputs/reference/objective/``).
+
+Why ``C = 1`` and ``σ = 2``. With ``C = 1`` and ``G <= 1`` no block earns more than 0 from the
+field, so the field never pays a policy to keep placing blocks around a target (with
+``C = 0.8`` a trained agent solved t10 in 8 blocks instead of 3); every block costs, fewer is
+better. ``σ = 2`` leaves a gradient at the foot of the tallest benchmark tower (``G = 0.08`` 4.5
+blocks below a target and 0.32 at 3 blocks, against 0.01 and 0.14 with ``σ = 1.5``) while
+keeping the fields of targets 5–6 blocks apart distinct.
 """
 
 from __future__ import annotations
@@ -50,6 +58,8 @@ from bbrl import geometry as geo
 from bbrl.tasks import Task
 
 WINDOW = 16
+#: The channels of φ(S, A), Ψ and w(T).
+CHANNELS = ("occupancy", "reach")
 
 
 @dataclass(frozen=True)
@@ -65,6 +75,7 @@ class FeatureSpec:
     cost: float = 1.0  # the constant C subtracted from the target field
     target_radius_px: int = 1
     target_channel: str = "field"  # ξ's target channel: "field" (the smooth G) or "marks" (small squares)
+    reach_bonus: float = 8.0  # B: reward per target newly reached (the reach channel's weight)
 
     def __post_init__(self) -> None:
         if self.size < 8:
@@ -73,6 +84,8 @@ class FeatureSpec:
             raise ValueError(f"FeatureSpec.sigma must be positive, got {self.sigma}")
         if self.cost < 0:
             raise ValueError(f"FeatureSpec.cost (C) must be nonnegative, got {self.cost}")
+        if self.reach_bonus < 0:
+            raise ValueError(f"FeatureSpec.reach_bonus (B) must be nonnegative, got {self.reach_bonus}")
         if self.target_channel not in ("field", "marks"):
             raise ValueError(f"FeatureSpec.target_channel must be 'field' or 'marks', got {self.target_channel!r}")
 
@@ -176,18 +189,61 @@ def task_image(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.floa
 
 
 def reward_field(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.float32]:
-    """ρ(T) = (G - C) / pixels-per-unit-area, ``(d, d)`` float32 (``G`` from :func:`target_field`)."""
-    return ((target_field(task, spec) - spec.cost) / spec.pixels_per_unit_area).astype(np.float32)
+    """w(T), ``(2, d, d)`` float32: ρ(T) = (G - C) / a (``G`` from :func:`target_field`) and the constant B / a."""
+    a = spec.pixels_per_unit_area
+    out = np.empty((len(CHANNELS), spec.size, spec.size), np.float32)
+    out[0] = (target_field(task, spec) - spec.cost) / a
+    out[1] = spec.reach_bonus / a
+    return out
 
 
-def rewards(images, field):
-    """r(A, T) = ⟨φ(A), ρ(T)⟩ for a batch of action images ``(k, d, d)``: ``(k,)``.
+def action_features(images, reach):
+    """φ(S, A) ``(k, 2, d, d)`` float32 from block images ``(k, d, d)`` and targets newly reached ``(k,)``.
 
+    Channel 1 spreads ``reach × a`` evenly over the block's pixels (``a = (d / 10)²`` pixels per unit
+    block area). numpy in, numpy out; torch in, torch out.
+    """
+    a = _pixels_per_unit_area(images.shape[-1])
+    if not isinstance(images, np.ndarray):
+        import torch
+
+        img = images.float()
+        n = img.flatten(-2).sum(-1).clamp(min=1.0)
+        r = torch.as_tensor(reach, dtype=torch.float32, device=img.device).reshape(n.shape)
+        return torch.stack([img, img * (r * a / n)[..., None, None]], -3)
+    img = np.asarray(images, np.float32)
+    n = np.maximum(img.reshape(*img.shape[:-2], -1).sum(-1), 1.0)
+    r = np.asarray(reach, np.float32).reshape(n.shape)
+    return np.stack([img, img * (r * a / n)[..., None, None]], -3).astype(np.float32)
+
+
+def rewards(images, field, reach=None):
+    """r(S, A, T) = ⟨φ(S, A), w(T)⟩ for block images ``(k, d, d)`` and targets newly reached ``(k,)``: ``(k,)``.
+
+    ``field`` is w(T) ``(2, d, d)`` (or ρ alone, ``(d, d)``: no reach term). Equal to
+    ``⟨action_features(images, reach), field⟩``, computed without building the reach channel.
     numpy arrays in, numpy out; torch tensors in, torch out (torch is imported only then).
     """
     if not isinstance(images, np.ndarray):
         import torch
 
         f = torch.as_tensor(field, device=images.device)
-        return (images.to(f.dtype) * f).flatten(-2).sum(-1)
-    return (images.astype(np.float32) * field).reshape(len(images), -1).sum(-1)
+        r = (images.to(f.dtype) * (f[0] if f.dim() == 3 else f)).flatten(-2).sum(-1)
+        if f.dim() == 3 and reach is not None:
+            r = r + torch.as_tensor(reach, dtype=f.dtype, device=f.device) * _bonus(f)
+        return r
+    field = np.asarray(field, np.float32)
+    rho = field[0] if field.ndim == 3 else field
+    r = (images.astype(np.float32) * rho).reshape(len(images), -1).sum(-1)
+    if field.ndim == 3 and reach is not None:
+        r = r + np.asarray(reach, np.float32).reshape(-1) * _bonus(field)
+    return r
+
+
+def _pixels_per_unit_area(d: int) -> float:
+    return (d / (geo.X_MAX - geo.X_MIN)) ** 2
+
+
+def _bonus(field):
+    """B from w(T): the reach channel's constant value times pixels per unit area."""
+    return field[1].reshape(-1)[0] * _pixels_per_unit_area(field.shape[-1])

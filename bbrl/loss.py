@@ -1,13 +1,14 @@
 """``SuccessorFeatureLoss``: the regression of Algorithm 1 (paper §4.2), in TorchRL's ``LossModule`` pattern.
 
-For a transition ``(S, A, S', T)``::
+For a transition ``(S, A, S', T)`` (φ, Ψ and w with the two channels of :mod:`bbrl.features`)::
 
-    A'  = argmax_{A' ∈ A(S')} ⟨Ψθ̄(S', A', T), ρ(T)⟩          (target network θ̄, feasible A' only)
-    Y   = φ(A) + γ Ψ_eval(S', A', T)     if S' is not terminal
-    Y   = φ(A)                           otherwise
-    (n-step: Y = Σ_{k<n} γ^k φ(A_{t+k}) + γ^n Ψ_eval(S_{t+n}, A', T), batch keys ``target_image``, ``discount``)
-    L(θ) = mean over the batch and the image of (Y - Ψθ(S, A, T))²
-         (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), ρ(T)⟩², ``loss_q``, optional)
+    A'  = argmax_{A' ∈ A(S')} ⟨Ψθ̄(S', A', T), w(T)⟩          (target network θ̄, feasible A' only)
+    Y   = φ(S, A) + γ Ψ_eval(S', A', T)  if S' is not terminal
+    Y   = φ(S, A)                        otherwise
+    (n-step: Y = Σ_{k<m} γ^k φ(S_{t+k}, A_{t+k}) + γ^m Ψ_eval(S_{t+m}, A', T), batch keys ``target_image``,
+     ``discount``; the window stops at the first exploratory action, see :func:`bbrl.replay.compact`)
+    L(θ) = mean over the batch, the channels and the image of (Y - Ψθ(S, A, T))²
+         (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), w(T)⟩², ``loss_q``, optional)
 
 ``Ψ_eval`` is the online network (``target_eval="online"``: Algorithm 1 as printed, the
 default) or the target network (``"target"``: the usual DQN choice). ``S'`` is terminal
@@ -22,8 +23,9 @@ weights; so :meth:`next_actions` is called once per stored next state per target
 Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`` ξ(T),
 ``next_state`` ψ(S'), ``next_action_image`` φ(A'), ``terminal``, and (optional)
 ``action_ends``/``next_action_ends``: whether A (A') surely ends the episode, which zeroes
-the network's future part (:class:`bbrl.nets.SuccessorFeatures`); ``reward_field`` ρ(T)
-when ``q_weight > 0``.
+the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach``/
+``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
+``reward_field`` w(T) when ``q_weight > 0``.
 
 ``loss_q`` is not in the paper. Only ``Q = ⟨Ψ, ρ⟩`` decides, and the image loss spreads the
 same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor
@@ -40,6 +42,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictParams
 from torchrl.objectives import LossModule
 
+from bbrl.features import action_features
 from bbrl.nets import SuccessorFeatures
 from bbrl.policy import q_values
 
@@ -61,10 +64,12 @@ class SuccessorFeatureLoss(LossModule):
         state: str = "state"
         action_image: str = "action_image"
         action_ends: str = "action_ends"
+        action_reach: str = "action_reach"
         task: str = "task"
         next_state: str = "next_state"
         next_action_image: str = "next_action_image"
         next_action_ends: str = "next_action_ends"
+        next_action_reach: str = "next_action_reach"
         terminal: str = "terminal"
         reward_field: str = "reward_field"
         target_image: str = "target_image"
@@ -92,25 +97,30 @@ class SuccessorFeatureLoss(LossModule):
     def _keys(self) -> _AcceptedKeys:
         return self.tensor_keys
 
-    def _successor(self, params, state, action, task, ends=None) -> torch.Tensor:
+    def _successor(self, params, state, action, task, ends=None, reach=None) -> torch.Tensor:
         with params.to_module(self.value_network):
-            return self.value_network.module(state, action, task, ends)
+            return self.value_network.module(state, action, task, ends, reach)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         k = self._keys()
         state, action, task = tensordict.get(k.state), tensordict.get(k.action_image), tensordict.get(k.task)
-        psi = self._successor(self.value_network_params, state, action, task, tensordict.get(k.action_ends, None))
+        reach = tensordict.get(k.action_reach, None)
+        psi = self._successor(self.value_network_params, state, action, task, tensordict.get(k.action_ends, None),
+                              reach)  # fmt: skip
         with torch.no_grad():
             params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
             psi_next = self._successor(params.detach(), tensordict.get(k.next_state),
                                        tensordict.get(k.next_action_image), task,
-                                       tensordict.get(k.next_action_ends, None))  # fmt: skip
-            live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None]
-            # n-step targets (replay's target_image, discount); one-step: φ(A) and γ.
+                                       tensordict.get(k.next_action_ends, None),
+                                       tensordict.get(k.next_action_reach, None))  # fmt: skip
+            live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None, None]
+            # n-step targets (replay's target_image, discount); one-step: φ(S, A) and γ.
             head = tensordict.get(k.target_image, None)
-            head = action.float() if head is None else head.float()
+            if head is None:
+                head = action_features(action, reach if reach is not None else torch.zeros(len(action)))
+            head = head.float()
             discount = tensordict.get(k.discount, None)
-            discount = self.gamma if discount is None else discount.reshape(-1, 1, 1)
+            discount = self.gamma if discount is None else discount.reshape(-1, 1, 1, 1)
             target = head + discount * live * psi_next
         loss = torch.nn.functional.mse_loss(psi, target)
         out = {}
@@ -137,10 +147,11 @@ class SuccessorFeatureLoss(LossModule):
         candidates: list[torch.Tensor],
         chunk: int = 256,
         ends: list[torch.Tensor] | None = None,
+        reach: list[torch.Tensor] | None = None,
     ) -> list[int]:
         """``A' = argmax`` of the *target* network's Q over the feasible candidates of each ``S'``.
 
-        ``next_states`` ``(n, d, d)``, ``tasks`` ``(n, 2, d, d)``, ``reward_fields`` ``(n, d, d)``;
+        ``next_states`` ``(n, d, d)``, ``tasks`` ``(n, 2, d, d)``, ``reward_fields`` ``(n, 2, d, d)``;
         ``candidates[i]`` ``(k_i, d, d)`` holds only the feasible candidates of state ``i``
         (``k_i >= 1``). All candidates go through the network together, ``chunk`` at a time.
         Returns one index into ``candidates[i]`` per state.
@@ -153,12 +164,14 @@ class SuccessorFeatureLoss(LossModule):
         owner = torch.repeat_interleave(torch.arange(len(sizes)), torch.tensor(sizes))
         acts = torch.cat(candidates)
         all_ends = torch.cat(ends) if ends is not None else None
+        all_reach = torch.cat(reach) if reach is not None else None
         q = torch.empty(len(acts))
         with self.target_value_network_params.to_module(self.value_network):
             net = self.value_network.module
             for lo in range(0, len(acts), chunk):
                 o = owner[lo : lo + chunk]
                 e = all_ends[lo : lo + chunk] if all_ends is not None else None
-                psi = net(next_states[o], acts[lo : lo + chunk], tasks[o], e)
+                r = all_reach[lo : lo + chunk] if all_reach is not None else None
+                psi = net(next_states[o], acts[lo : lo + chunk], tasks[o], e, r)
                 q[lo : lo + chunk] = q_values(psi, reward_fields[o]).float().cpu()
         return [int(torch.argmax(part)) for part in torch.split(q, sizes)]

@@ -7,8 +7,9 @@ Input channels (``INPUT_CHANNELS``), each ``d × d``:
 2. ξ₀(T) — obstacles;
 3. ξ₁(T) — targets.
 
-Output: one ``d × d`` image, linear (no activation) — the discounted future occupancy
-``Ψ(S, A, T) = φ(A) + Σ_t γ^t φ(A_{t+1})``, so ``Q = ⟨Ψ, ρ(T)⟩``.
+Output: two ``d × d`` images (``bbrl.features.CHANNELS``: occupancy, reach), linear (no
+activation) — the successor features ``Ψ(S, A, T) = φ(S, A) + Σ_t γ^t φ(S_t, A_t)`` of the
+two-channel φ of :mod:`bbrl.features`, so ``Q = ⟨Ψ, w(T)⟩``.
 
 Architecture (encoder widths given by the caller, one per level: a run takes ``agent.widths``
 from ``conf/agent/sf_dqn.yaml``; the README compares the sizes tried): per level
@@ -24,6 +25,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from bbrl.features import CHANNELS, action_features
+
 INPUT_CHANNELS = ("state", "action", "obstacles", "targets")
 
 
@@ -37,9 +40,11 @@ def _double_conv(c_in: int, c_out: int) -> nn.Sequential:
 
 
 class UNet(nn.Module):
-    """Ψθ: ``(N, 4, d, d) -> (N, d, d)``."""
+    """Ψθ: ``(N, 4, d, d) -> (N, out_channels, d, d)``."""
 
-    def __init__(self, widths: Sequence[int], in_channels: int = len(INPUT_CHANNELS)) -> None:
+    def __init__(
+        self, widths: Sequence[int], in_channels: int = len(INPUT_CHANNELS), out_channels: int = len(CHANNELS)
+    ) -> None:
         super().__init__()
         widths = [int(w) for w in widths]
         if len(widths) < 2 or min(widths) <= 0:
@@ -56,7 +61,7 @@ class UNet(nn.Module):
             self.up.append(nn.ConvTranspose2d(c, w_skip, 2, stride=2))
             self.merge.append(_double_conv(2 * w_skip, w_skip))
             c = w_skip
-        self.head = nn.Conv2d(c, 1, 1)
+        self.head = nn.Conv2d(c, out_channels, 1)
 
     def zero_output(self) -> None:
         """Zero the last layer, so that the initial output is exactly 0 (used with a residual Ψ)."""
@@ -78,7 +83,7 @@ class UNet(nn.Module):
             skips.append(x)
         for up, merge, skip in zip(self.up, self.merge, reversed(skips[:-1]), strict=True):
             x = merge(torch.cat([up(x), skip], 1))
-        return self.head(x).squeeze(1)
+        return self.head(x)
 
 
 def stack_inputs(state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
@@ -89,12 +94,13 @@ def stack_inputs(state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) 
 class SuccessorFeatures(nn.Module):
     """Ψθ(S, A, T) on feature images, with optional bf16 autocast and channels-last memory on CPU.
 
-    ``forward(state, action, task)`` takes ``(N, d, d)``, ``(N, d, d)``, ``(N, 2, d, d)`` and
-    returns ``(N, d, d)`` in float32. With ``residual`` (the default here and in the run config) the U-Net
-    predicts only the
-    future part: ``Ψθ = φ(A) + Uθ(ψ, φ, ξ)``, which is exact in its first term by the
-    definition ``Ψ = φ(A) + Σ_t γ^t φ(A_{t+1})``; so an untrained network already ranks
-    candidates by their immediate reward, and training only has to learn what follows.
+    ``forward(state, action, task, ends, reach)`` takes ``(N, d, d)``, ``(N, d, d)``, ``(N, 2, d, d)``
+    (and ``(N,)``, ``(N,)``) and returns ``(N, 2, d, d)`` in float32. With ``residual`` (the default
+    here and in the run config) the U-Net predicts only the future part: ``Ψθ = φ(S, A) + Uθ(ψ, φ, ξ)``,
+    which is exact in its first term by the definition ``Ψ = φ(S, A) + Σ_t γ^t φ(S_t, A_t)`` (φ(S, A)
+    built from the block image and ``reach``, the targets it newly reaches: the env's
+    ``candidate_reach``); so an untrained network already ranks candidates by their immediate
+    reward, and training only has to learn what follows.
     ``ends`` (from the env's ``candidate_ends``) zeroes that future for actions that surely end
     the episode — all targets reached or the block budget used up — which the environment
     knows exactly and a network trained on images learned only poorly (measured: terminal
@@ -112,9 +118,18 @@ class SuccessorFeatures(nn.Module):
             self.unet.to(memory_format=torch.channels_last)
 
     def forward(
-        self, state: torch.Tensor, action: torch.Tensor, task: torch.Tensor, ends: torch.Tensor | None = None
+        self,
+        state: torch.Tensor,
+        action: torch.Tensor,
+        task: torch.Tensor,
+        ends: torch.Tensor | None = None,
+        reach: torch.Tensor | None = None,
     ) -> torch.Tensor:
-        """Ψθ(S, A, T); ``ends`` ``(N,)`` bool marks actions that surely end the episode (no future)."""
+        """Ψθ(S, A, T) ``(N, 2, d, d)``.
+
+        ``ends`` ``(N,)`` bool marks actions that surely end the episode (no future), ``reach``
+        ``(N,)`` how many targets each action newly reaches (0 when not given).
+        """
         x = stack_inputs(state, action, task)
         device_type = x.device.type
         if self.bf16:
@@ -123,5 +138,9 @@ class SuccessorFeatures(nn.Module):
             out = self.unet(x)
         out = out.float()
         if ends is not None:
-            out = out * (~ends.reshape(-1, 1, 1)).float()
-        return out + action.float() if self.residual else out
+            out = out * (~ends.reshape(-1, 1, 1, 1)).float()
+        if not self.residual:
+            return out
+        if reach is None:
+            reach = torch.zeros(len(action), device=action.device)
+        return out + action_features(action, reach)

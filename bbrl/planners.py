@@ -1,10 +1,12 @@
 """Policies that need no learning, usable on :class:`bbrl.env.AssemblyEnv` like any TorchRL policy.
 
 * :class:`RandomPolicy` — a uniformly random feasible placement;
-* :class:`GreedyPolicy` — the placement with the best immediate reward ``⟨φ(A), ρ(T)⟩``;
-* :class:`BeamPolicy` — follows a fewest-blocks beam-search plan (:mod:`bbrl.search`) and
-  replans from the observed state whenever it differs from the plan (closed loop), so it
-  also drives noisy and robot backends. This is the no-learning reference.
+* :class:`GreedyPolicy` — the placement with the best immediate reward ``⟨φ(S, A), w(T)⟩``
+  (the field's cost plus the reach bonus);
+* :class:`BeamPolicy` — follows a margin-aware beam-search plan (:mod:`bbrl.search`) on the
+  observed state (its next block matched to the nearest feasible candidate) and replans
+  when nothing matches (closed loop), so it also drives noisy and robot backends. This is
+  the no-learning reference.
 
 Each reads only the observation (``action_mask``, ``candidates``, ``reward_field``,
 ``blocks``, ``task_index``…) and writes ``action``; batched tensordicts (from
@@ -20,6 +22,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from bbrl import features
 from bbrl.assembly import Assembly, Physics
 from bbrl.env import blocks_from_params
 from bbrl.geometry import SHAPE_NAMES, SHAPES, Block
@@ -67,14 +70,15 @@ class RandomPolicy(_RowPolicy):
 
 
 class GreedyPolicy(_RowPolicy):
-    """The feasible placement with the largest immediate reward ``⟨φ(A), ρ(T)⟩`` (ties: lowest index)."""
+    """The feasible placement with the largest immediate reward ``⟨φ(S, A), w(T)⟩`` (ties: lowest index)."""
 
-    in_keys: list = ["action_mask", "candidates", "reward_field"]
+    in_keys: list = ["action_mask", "candidates", "reward_field", "candidate_reach"]
 
     def choose(self, td: TensorDictBase) -> int:
-        idx = _feasible_indices(td)
-        imgs = td.get("candidates")[torch.as_tensor(idx)]
-        r = (imgs.float() * td.get("reward_field")).flatten(-2).sum(-1)
+        idx = torch.as_tensor(_feasible_indices(td))
+        reach = td.get("candidate_reach", None)
+        r = features.rewards(td.get("candidates")[idx], td.get("reward_field"),
+                             reach[idx] if reach is not None else None)  # fmt: skip
         return int(idx[int(torch.argmax(r))])
 
 
@@ -98,7 +102,7 @@ class BeamPolicy(_RowPolicy):
 
     # candidates and reward_field: for the greedy fallback when no plan reaches the targets
     in_keys: list = ["action_mask", "candidate_params", "blocks", "n_blocks", "task_index",
-                     "candidates", "reward_field"]  # fmt: skip
+                     "candidates", "reward_field", "candidate_reach"]  # fmt: skip
 
     def __init__(
         self,

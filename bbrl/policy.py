@@ -1,4 +1,7 @@
-"""The successor-feature policy: ``Q(S, A, T) = ⟨Ψθ(S, A, T), ρ(T)⟩`` over the feasible candidates (paper §4.2).
+"""The successor-feature policy: ``Q(S, A, T) = ⟨Ψθ(S, A, T), w(T)⟩`` over the feasible candidates (paper §4.2).
+
+Ψ and w have two channels (:mod:`bbrl.features`): occupancy against ρ(T), and reach against
+the reach bonus.
 
 :class:`SuccessorFeaturePolicy` is the ``TensorDictModule`` that the training rollouts,
 ``bbrl.evaluate`` and the robot deploy loop all use unchanged. For each state it evaluates
@@ -27,6 +30,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from bbrl.features import CHANNELS
 from bbrl.nets import SuccessorFeatures
 
 
@@ -37,28 +41,33 @@ def successor_features(
     actions: torch.Tensor,
     chunk: int = 256,
     ends: torch.Tensor | None = None,
+    reach: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Ψθ(S, A_k, T) for one state ``(d, d)``, its task ``(2, d, d)`` and candidates ``(k, d, d)``: ``(k, d, d)``.
+    """Ψθ(S, A_k, T) for one state ``(d, d)``, its task ``(2, d, d)`` and candidates ``(k, d, d)``: ``(k, 2, d, d)``.
 
-    ``ends`` ``(k,)`` marks candidates that surely end the episode (see :class:`bbrl.nets.SuccessorFeatures`).
+    ``ends`` ``(k,)`` marks candidates that surely end the episode, ``reach`` ``(k,)`` how many targets
+    each newly reaches (see :class:`bbrl.nets.SuccessorFeatures`).
     """
     outs = []
     for lo in range(0, len(actions), chunk):
         a = actions[lo : lo + chunk]
         e = ends[lo : lo + chunk] if ends is not None else None
-        outs.append(net(state.expand(len(a), *state.shape), a, task.expand(len(a), *task.shape), e))
-    return torch.cat(outs) if outs else actions.new_zeros((0, *actions.shape[1:]), dtype=torch.float32)
+        r = reach[lo : lo + chunk] if reach is not None else None
+        outs.append(net(state.expand(len(a), *state.shape), a, task.expand(len(a), *task.shape), e, r))
+    if outs:
+        return torch.cat(outs)
+    return actions.new_zeros((0, len(CHANNELS), *actions.shape[1:]), dtype=torch.float32)
 
 
 def q_values(psi: torch.Tensor, reward_field: torch.Tensor) -> torch.Tensor:
-    """Q = ⟨Ψ, ρ⟩ for Ψ ``(..., d, d)`` and ρ ``(d, d)``."""
-    return (psi * reward_field).flatten(-2).sum(-1)
+    """Q = ⟨Ψ, w⟩ for Ψ ``(..., 2, d, d)`` and w ``(2, d, d)`` (or ``(..., 2, d, d)``)."""
+    return (psi * reward_field).flatten(-3).sum(-1)
 
 
 class SuccessorFeaturePolicy(TensorDictModuleBase):
     """Greedy (optionally ε-greedy) policy on ``Q = ⟨Ψθ, ρ⟩`` over the feasible candidates."""
 
-    in_keys = ["state", "task", "reward_field", "candidates", "action_mask", "candidate_ends"]
+    in_keys = ["state", "task", "reward_field", "candidates", "action_mask", "candidate_ends", "candidate_reach"]
     out_keys = ["action", "greedy_action", "action_value", "chosen_action_value"]
 
     def __init__(
@@ -86,11 +95,12 @@ class SuccessorFeaturePolicy(TensorDictModuleBase):
         device = next(self.net.parameters()).device
         t0 = time.perf_counter()
         with torch.no_grad():
-            ends = td.get("candidate_ends", None)
+            ends, reach = td.get("candidate_ends", None), td.get("candidate_reach", None)
             psi = successor_features(
                 self.net, td.get("state").to(device), td.get("task").to(device),
                 td.get("candidates")[valid].to(device), self.chunk,
                 ends[valid].to(device) if ends is not None else None,
+                reach[valid].to(device) if reach is not None else None,
             )  # fmt: skip
             q = q_values(psi, td.get("reward_field").to(device)).cpu()
         self.inference_seconds += time.perf_counter() - t0

@@ -8,7 +8,8 @@ Entities (open a file with ``rerun FILE.rrd``):
   Rerun's y-down 2D view and the scene lines up with the feature images;
 * ``images/state`` ψ(S), ``images/action`` φ(A), ``images/obstacles``, ``images/reward`` ρ(T)
   (the paper's episode figure, columns 1–4), ``images/successor`` Ψ of the chosen action
-  (column 5) when a learned policy provides it;
+  (column 5; its occupancy channel) and ``images/successor_reach`` (its reach channel: where
+  the blocks that reach targets are expected) when a learned policy provides it;
 * ``plots/reward``, ``plots/return``, ``plots/q_values`` (a bar chart over the feasible
   candidates), ``plots/chosen_q``;
 * ``camera/image`` (the robot backend's frame, with the detections drawn on it by the
@@ -112,9 +113,12 @@ class EpisodeRecorder:
         rec.log("images/state", rr.Image(heatmap(state)))
         rec.log("images/action", rr.Image(heatmap(action)))
         rec.log("images/obstacles", rr.Image(heatmap(task_image[0])))
-        rec.log("images/reward", rr.Image(heatmap(reward_field, symmetric=True)))
+        rec.log("images/reward", rr.Image(heatmap(reward_field[0] if reward_field.ndim == 3 else reward_field,
+                                                  symmetric=True)))  # fmt: skip
         if successor is not None:
-            rec.log("images/successor", rr.Image(heatmap(successor)))
+            rec.log("images/successor", rr.Image(heatmap(successor[0] if successor.ndim == 3 else successor)))
+            if successor.ndim == 3:
+                rec.log("images/successor_reach", rr.Image(heatmap(successor[1])))
         self._return += float(reward)
         rec.log("plots/reward", rr.Scalars(float(reward)))
         rec.log("plots/return", rr.Scalars(self._return))

@@ -7,25 +7,30 @@ key                 dtype / shape            bytes
 ==================  =======================  ==========
 state               uint8 (d, d)             4096
 action_image        bool (d, d)              4096
-target_image        float16 (d, d)           8192
+target_image        float16 (2, d, d)        16384
 discount            float32 ()               4
 next_state          uint8 (d, d)             4096
 next_params         float32 (K, 4)           2560
 next_ends           bool (K,)                160
+next_reach          int8 (K,)                160
 action_ends         bool ()                  1
+action_reach        int8 ()                  1
 next_n              int64 ()                 8
 task_index          int64 ()                 8
 terminal, reward    bool (), float32 ()      5
 ==================  =======================  ==========
 
-(``d = 64``, ``K = k_max = 160``: 23.2 kB a transition.) ``target_image`` and ``discount``
-hold the n-step part of the target (``φ(A)`` and ``γ`` for the one-step target). The next state's candidate set is
+(``d = 64``, ``K = k_max = 160``: 31.6 kB a transition.) ``target_image`` and ``discount``
+hold the n-step part of the target (``φ(S, A)`` and ``γ`` for the one-step target), both
+channels of φ (:mod:`bbrl.features`). The next state's candidate set is
 kept as placement parameters and rasterised only when ``A'`` must be recomputed, instead of
 ``K`` images (655 kB as bool). Task images and reward fields are looked up by
 ``task_index``; ``*_ends`` say whether an action surely ends the episode (the env's
-``candidate_ends``). Outside the TorchRL buffer, ``next_action`` ``(capacity, d, d)`` bool,
-``next_action_ends`` and ``cache_version`` ``(capacity,)`` hold ``φ(A')``, whether ``A'``
-ends the episode, and the target-network version it was computed with (4 kB a slot).
+``candidate_ends``), ``*_reach`` how many targets it newly reaches (``candidate_reach``).
+Outside the TorchRL buffer, ``next_action`` ``(capacity, d, d)`` bool, ``next_action_ends``,
+``next_action_reach`` and ``cache_version`` ``(capacity,)`` hold ``φ(A')``, whether ``A'`` ends
+the episode, how many targets it reaches, and the target-network version it was computed
+with (4 kB a slot).
 
 ``A'`` is computed once per stored next state per target period: a new transition comes
 with the rollout's own greedy choice at ``S'`` — the rollout ran with the network that is
@@ -43,20 +48,42 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from bbrl.env import DEAD_END
-from bbrl.features import FeatureSpec, rasterize_params
+from bbrl.features import FeatureSpec, action_features, rasterize_params
+
+
+def windows(n: int, n_step: int, explored: torch.Tensor | None = None) -> torch.Tensor:
+    """Length ``m_t`` of each step's n-step window in an episode of ``n`` steps.
+
+    ``m_t = min(n_step, n - t)``, cut before the first exploratory action after ``t``: the
+    window sums the rewards of the actions that the greedy policy (whose value the target
+    estimates) would also have taken, and bootstraps from the state where it would have
+    deviated (Watkins' Q(λ) cut). The action at ``t`` itself may be exploratory: Q(S, A) is
+    defined for any A. ``explored[t]``: step ``t``'s action was not the greedy one.
+    """
+    m = torch.clamp(n - torch.arange(n), max=int(n_step))
+    if explored is None:
+        return m
+    for t in range(n):
+        for k in range(1, int(m[t])):
+            if bool(explored[t + k]):
+                m[t] = k
+                break
+    return m
 
 
 def compact(
     transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9, dead_end_future: torch.Tensor | None = None
-) -> tuple[TensorDict, torch.Tensor, torch.Tensor]:
-    """Stored form of one episode's env transitions, and ``φ(A')`` (and its ``ends``) of the rollout's greedy choices.
+) -> tuple[TensorDict, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Stored form of one episode's env transitions, and ``φ(A')`` (its ``ends``, ``reach``) of the greedy choices.
 
     ``transitions[t]`` is the env tensordict of step ``t`` (root and ``next``), as kept by
     :func:`bbrl.rollout.run_episode`. With ``n_step = m`` a transition bootstraps from the
-    state ``m`` steps later (or the episode's end, if sooner): ``target_image`` is
-    ``Σ_{k<m} γ^k φ(A_{t+k})``, ``discount`` is ``γ^m`` and the ``next_*`` fields describe
-    ``S_{t+m}``; ``n_step = 1`` is Algorithm 1's one-step target. Step ``t + m``'s
-    ``greedy_action`` is the rollout's greedy choice at ``S_{t+m}``.
+    state ``m_t`` steps later (:func:`windows`: at most ``m``, not past the episode's end, and
+    not past the first exploratory action after ``t``, when the tensordicts carry the policy's
+    ``greedy_action``): ``target_image`` is ``Σ_{k<m_t} γ^k φ(S_{t+k}, A_{t+k})``, ``discount`` is
+    ``γ^{m_t}`` and the ``next_*`` fields describe ``S_{t+m_t}``; ``n_step = 1`` is Algorithm 1's
+    one-step target. Step ``t + m_t``'s ``greedy_action`` is the rollout's greedy choice at
+    ``S_{t+m_t}``.
 
     ``dead_end_future``: when given and the episode ended in a dead end, the future it cut
     short is charged. Every transition whose window reaches the end gets
@@ -69,26 +96,30 @@ def compact(
     cands = td["candidates"]
     rows = torch.arange(n)
     acts = cands[rows, action]
-    m = torch.clamp(n - rows, max=int(n_step))  # steps until the bootstrap state
+    reach = td["candidate_reach"][rows, action] if "candidate_reach" in td.keys() else torch.zeros(n, dtype=torch.int64)
+    explored = (td["greedy_action"].reshape(n) != action) if "greedy_action" in td.keys() else None
+    m = windows(n, n_step, explored)  # steps until the bootstrap state
     last = rows + m - 1  # the step whose "next" is the bootstrap state
     weights = torch.zeros(n, n)
     for t in range(n):
         for k in range(int(m[t])):
             weights[t, t + k] = gamma**k
-    target = torch.einsum("ts,sij->tij", weights, acts.float())
+    target = torch.einsum("ts,scij->tcij", weights, action_features(acts, reach))
     if dead_end_future is not None and "outcome" in td["next"].keys() and int(td["next", "outcome"][-1]) == DEAD_END:
         reaches_end = last == n - 1
-        target[reaches_end] += (gamma ** m[reaches_end].float())[:, None, None] * dead_end_future
+        target[reaches_end, 0] += (gamma ** m[reaches_end].float())[:, None, None] * dead_end_future
     out = TensorDict(
         {
             "state": td["state"].round().clamp(0, 255).to(torch.uint8),
             "action_image": acts,
             "action_ends": td["candidate_ends"][rows, action],
+            "action_reach": reach.to(torch.int8),
             "target_image": target.to(torch.float16),
             "discount": torch.tensor([gamma ** int(k) for k in m], dtype=torch.float32),
             "next_state": td["next", "state"][last].round().clamp(0, 255).to(torch.uint8),
             "next_params": td["next", "candidate_params"][last].float(),
             "next_ends": td["next", "candidate_ends"][last],
+            "next_reach": _next_reach(td, last),
             "next_n": td["next", "action_mask"][last].sum(-1).reshape(n),
             "task_index": td["task_index"].reshape(n),
             "terminal": td["next", "done"][last].reshape(n),
@@ -98,13 +129,22 @@ def compact(
     )
     greedy_next = torch.zeros((n, *cands.shape[-2:]), dtype=torch.bool)
     greedy_ends = torch.zeros(n, dtype=torch.bool)
+    greedy_reach = torch.zeros(n, dtype=torch.float32)
     if "greedy_action" in td.keys():
         g = td["greedy_action"].reshape(n)
         has = last + 1 < n
         nxt = (last + 1)[has]
         greedy_next[has] = cands[nxt, g[nxt]]
         greedy_ends[has] = td["candidate_ends"][nxt, g[nxt]]
-    return out, greedy_next, greedy_ends
+        if "candidate_reach" in td.keys():
+            greedy_reach[has] = td["candidate_reach"][nxt, g[nxt]].float()
+    return out, greedy_next, greedy_ends, greedy_reach
+
+
+def _next_reach(td: TensorDictBase, last: torch.Tensor) -> torch.Tensor:
+    if "candidate_reach" in td["next"].keys():
+        return td["next", "candidate_reach"][last].to(torch.int8)
+    return torch.zeros(td["next", "candidate_ends"][last].shape, dtype=torch.int8)
 
 
 def _key(state: torch.Tensor, params: torch.Tensor, n: int, task: int) -> bytes:
@@ -131,6 +171,7 @@ class TransitionReplay:
         d = spec.size
         self.next_action = torch.zeros((self.capacity, d, d), dtype=torch.bool)
         self.next_action_ends = torch.zeros(self.capacity, dtype=torch.bool)
+        self.next_action_reach = torch.zeros(self.capacity, dtype=torch.float32)
         self.cache_version = torch.full((self.capacity,), -1, dtype=torch.int64)
         self.recomputed = 0  # how many A' were recomputed (statistics)
         self.candidates_evaluated = 0
@@ -161,10 +202,11 @@ class TransitionReplay:
         future = None
         if self.dead_end_cost and max_blocks is not None:
             future = self.dead_end_future(int(max_blocks) - int(transitions[-1]["next", "n_blocks"]))
-        data, greedy_next, greedy_ends = compact(transitions, self.n_step, self.gamma, future)
+        data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future)
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends
+        self.next_action_reach[idx] = greedy_reach
         # A transition whose bootstrap state has no rollout choice (the episode was cut short
         # there) is recomputed when sampled; a terminal one needs none.
         known = data["terminal"].clone()
@@ -193,20 +235,22 @@ class TransitionReplay:
             )
             todo.setdefault(k, []).append(i)
         firsts = [rows[0] for rows in todo.values()]
-        cand_imgs, cand_ends = [], []
+        cand_imgs, cand_ends, cand_reach = [], [], []
         for i in firsts:
             n = int(batch["next_n"][i])
             cand_imgs.append(torch.from_numpy(rasterize_params(batch["next_params"][i][:n].numpy(), self.spec)))
             cand_ends.append(batch["next_ends"][i][:n])
+            cand_reach.append(batch["next_reach"][i][:n].float())
         sel = torch.tensor(firsts)
         t_idx = batch["task_index"][sel]
         choice = loss.next_actions(batch["next_state"][sel].float(), task_images[t_idx], reward_fields[t_idx],
-                                   cand_imgs, chunk, ends=cand_ends)  # fmt: skip
+                                   cand_imgs, chunk, ends=cand_ends, reach=cand_reach)  # fmt: skip
         self.candidates_evaluated += sum(len(c) for c in cand_imgs)
-        for rows, imgs, ends, a in zip(todo.values(), cand_imgs, cand_ends, choice, strict=True):
+        for rows, imgs, ends, rch, a in zip(todo.values(), cand_imgs, cand_ends, cand_reach, choice, strict=True):
             slots = index[torch.tensor(rows)]
             self.next_action[slots] = imgs[a]
             self.next_action_ends[slots] = ends[a]
+            self.next_action_reach[slots] = rch[a]
             self.cache_version[slots] = version
         self.recomputed += len(firsts)
         return len(firsts)
@@ -220,12 +264,14 @@ class TransitionReplay:
                 "state": batch["state"].float(),
                 "action_image": batch["action_image"],
                 "action_ends": batch["action_ends"],
+                "action_reach": batch["action_reach"].float(),
                 "target_image": batch["target_image"].float(),
                 "discount": batch["discount"],
                 "task": task_images[batch["task_index"]],
                 "next_state": batch["next_state"].float(),
                 "next_action_image": self.next_action[index],
                 "next_action_ends": self.next_action_ends[index],
+                "next_action_reach": self.next_action_reach[index],
                 "terminal": batch["terminal"],
                 **({"reward_field": reward_fields[batch["task_index"]]} if reward_fields is not None else {}),
             },
@@ -237,6 +283,7 @@ class TransitionReplay:
             "buffer": self.buffer.state_dict(),
             "next_action": self.next_action[: len(self)].clone(),
             "next_action_ends": self.next_action_ends.clone(),
+            "next_action_reach": self.next_action_reach.clone(),
             "cache_version": self.cache_version.clone(),
             "generator": self.generator.get_state(),
             "recomputed": self.recomputed,
@@ -248,6 +295,7 @@ class TransitionReplay:
         n = len(state["next_action"])
         self.next_action[:n] = state["next_action"]
         self.next_action_ends.copy_(state["next_action_ends"])
+        self.next_action_reach.copy_(state["next_action_reach"])
         self.cache_version.copy_(state["cache_version"])
         self.generator.set_state(state["generator"])
         # torchrl's load_state_dict gives the buffer a new generator: share ours again, so that

@@ -76,7 +76,7 @@ def test_the_target_field_is_the_nearest_targets_gaussian():
 
 def test_reward_field_peaks_at_the_target_and_charges_C_far_away():
     task = Task("t", ((0.0, 5.0),))
-    rho = reward_field(task) * SPEC.pixels_per_unit_area
+    rho = reward_field(task)[0] * SPEC.pixels_per_unit_area
     xc, zc = SPEC.centres
     i, j = np.unravel_index(np.argmax(rho), rho.shape)
     assert abs(xc[j]) < SPEC.pitch and abs(zc[i] - 5.0) < SPEC.pitch
@@ -89,10 +89,33 @@ def test_reward_field_peaks_at_the_target_and_charges_C_far_away():
 def test_reward_is_the_inner_product_of_action_image_and_reward_field():
     task = Task("t", ((0.0, 2.5),))
     poly = square(0.0, 2.0)
-    rho = reward_field(task)
+    w = reward_field(task)
+    rho = w[0]
     xc, zc = SPEC.centres
     inside = shapely.covers(shapely.Polygon(poly), shapely.points(*np.meshgrid(xc, zc)))
     assert rewards(rasterize(poly[None]), rho)[0] == pytest.approx(float(rho[inside].sum()), rel=1e-5)
+    assert rewards(rasterize(poly[None]), w)[0] == pytest.approx(float(rho[inside].sum()), rel=1e-5)  # no reach
+    # reaching one target adds B, in numpy and torch, and equals <phi(S, A), w> over both channels
+    img = rasterize(poly[None])
+    assert rewards(img, w, [1])[0] == pytest.approx(float(rho[inside].sum()) + SPEC.reach_bonus, rel=1e-5)
+    phi = features.action_features(img, [1])
+    assert float((phi * w).sum()) == pytest.approx(float(rho[inside].sum()) + SPEC.reach_bonus, rel=1e-5)
+    import torch
+
+    t = rewards(torch.from_numpy(img), torch.from_numpy(w), torch.tensor([1.0]))
+    assert float(t[0]) == pytest.approx(float(rho[inside].sum()) + SPEC.reach_bonus, rel=1e-5)
+
+
+def test_the_reach_channel_spreads_one_block_area_per_target_over_the_block():
+    img = rasterize(np.stack([square(0.0, 2.0), square(2.0, 0.5)]))
+    phi = features.action_features(img, [2, 0])
+    a = SPEC.pixels_per_unit_area
+    assert phi.shape == (2, 2, SPEC.size, SPEC.size)
+    assert phi[0, 1].sum() == pytest.approx(2 * a, rel=1e-5) and not phi[1, 1].any()
+    assert np.array_equal(phi[0, 1] > 0, img[0])  # on the block's own pixels
+    assert np.array_equal(phi[:, 0], img.astype(np.float32))
+    w = reward_field(Task("t", ((0.0, 2.5),)))
+    assert np.allclose(w[1], SPEC.reach_bonus / a)  # B / a everywhere
 
 
 def test_placing_a_block_beside_a_target_before_reaching_it_never_pays():
