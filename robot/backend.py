@@ -69,6 +69,9 @@ class RobotBackend(Backend):
         first_marker_id: the marker id of an episode's first block (the next ones count up).
         keep_frame: put the frame (ndarray) in ``info["frame"]`` for a recorder, with the observed blocks
             drawn over it (:func:`annotate`; the file in ``frames_dir`` stays raw).
+        reachability_mask: remove the candidates without a clear path from the action set before the
+            policy chooses (:meth:`admissible`); ``False`` offers them all and only the post-choice check
+            aborts (an ablation).
     """
 
     def __init__(
@@ -81,6 +84,7 @@ class RobotBackend(Backend):
         max_pick_retries: int = 2,
         first_marker_id: int = 0,
         keep_frame: bool = True,
+        reachability_mask: bool = True,
     ) -> None:
         if max_pick_retries < 0:
             raise ValueError(f"max_pick_retries must be nonnegative, got {max_pick_retries}")
@@ -102,6 +106,7 @@ class RobotBackend(Backend):
         self.max_pick_retries = int(max_pick_retries)
         self.first_marker_id = int(first_marker_id)
         self.keep_frame = bool(keep_frame)
+        self.reachability_mask = bool(reachability_mask)
         if camera is not None:
             camera.attach(driver)
         self._ids: list[int] = []  # marker ids in placement order
@@ -145,14 +150,17 @@ class RobotBackend(Backend):
         """Marker ids of the placed blocks, in placement order."""
         return tuple(self._ids)
 
-    def admissible(self, task: Task, blocks: tuple[Block, ...], candidates: tuple[Block, ...]) -> np.ndarray:
+    def admissible(self, task: Task, blocks: tuple[Block, ...], candidates: tuple[Block, ...]) -> np.ndarray | None:
         """The candidates the robot can reach from ``blocks``: :meth:`robot.safety.Safety.reachable`.
 
         The held block and the gripper sweep the whole commanded path (via point, descent, approach)
         clear of the observed blocks and the task's obstacles, in one of the approach directions,
         and the block lies in the workspace. The env removes the others before the policy chooses;
         :meth:`execute` repeats the check on the chosen one and aborts the step if it fails.
+        ``None`` (all admissible) when ``reachability_mask`` is off.
         """
+        if not self.reachability_mask:
+            return None
         return self.safety.reachable(candidates, blocks, task.obstacle_polygons)
 
     def execute(self, task: Task, blocks: tuple[Block, ...], command: Block) -> Execution:

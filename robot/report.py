@@ -12,7 +12,8 @@ paper's Table 1 (average 0.01–0.04 block, maximum about 0.09), and writes smal
 
 The simulated cell is the rigid-body engine world (:mod:`bbrl.world`): a block falls when the
 engine says so. Variants: ``beam`` (the default robust physics, ``physics=robust``),
-``beam_rbe`` (``physics=rbe``: the paper's plain RBE, a paper-literal ablation) and ``learned``
+``beam_rbe`` (``physics=rbe``: the paper's plain RBE, a paper-literal ablation), ``beam_unmasked``
+(``env.backend.reachability_mask=false``: reachability checked only after the choice) and ``learned``
 (the trained successor-feature policy of the same seed,
 ``--checkpoints 'RUN_DIR_PATTERN_{seed}'``). Run directories with the step logs go to ``--runs`` (git-ignored); a
 variant and seed whose summary is already in ``--out`` is not run again unless ``--force``.
@@ -47,6 +48,7 @@ PAPER_SOLVED = 12  # of 15; task 13 was not attempted
 VARIANTS = {
     "beam": [],
     "beam_rbe": ["physics=rbe"],
+    "beam_unmasked": ["env.backend.reachability_mask=false"],  # reachability checked only after the choice
     "learned": [],  # the trained policy of the same seed: --checkpoints PATTERN with {seed}
 }
 
@@ -160,7 +162,8 @@ def readme(agg: dict[str, object], args: argparse.Namespace) -> str:
         "`SyntheticCamera` + ArUco perception; one trial per task and seed). "
         "Each run is `python -m bbrl.deploy env=robot robot=sim policy=beam tasks=all seed=S "
         f"beam_width={width} robot.driver.noise_xz={nxz} robot.driver.noise_theta_deg={nth}`; `beam_rbe` adds "
-        "`physics=rbe` (the paper's plain RBE instead of the robust default); "
+        "`physics=rbe` (the paper's plain RBE instead of the robust default); `beam_unmasked` adds "
+        "`env.backend.reachability_mask=false` (unreachable placements are offered, and aborted after the choice); "
         "`learned` runs `policy=checkpoint checkpoint=RUN` "
         "(the trained run of the same seed) instead of the planner.",
         "",

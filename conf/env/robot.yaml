@@ -49,6 +49,7 @@ backend:
   max_pick_retries: 2
   first_marker_id: 0
   keep_frame: true
+  reachability_mask: true    # drop unreachable placements before the policy chooses (false: only abort after)
 physics:
   tol: 0.03          # observed states are noisy: contact tolerance in block units
   angle_tol_deg: 3.0

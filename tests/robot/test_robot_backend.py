@@ -232,3 +232,8 @@ def test_the_post_choice_check_still_aborts_an_unreachable_command():
     assert ex.status == ABORTED and "obstacle 0 hit by the held block" in ex.info["error"]
     pair = (Block("square", Pose(0.0, 0.5)), Block("square", Pose(0.5, 0.5)))
     assert backend.admissible(UNDER, (), pair).tolist() == [False, True]
+
+
+def test_with_the_reachability_mask_off_every_candidate_is_offered():
+    backend = config.backend_from(_compose("sim"), reachability_mask=False)
+    assert backend.admissible(UNDER, (), (Block("square", Pose(0.0, 0.5)),)) is None

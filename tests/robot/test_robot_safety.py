@@ -6,7 +6,7 @@ import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from bbrl.geometry import Block, Pose
+from bbrl.geometry import TRAPEZOID_HEIGHT, Block, Pose
 from bbrl.stability import ContactModel
 from bbrl.tasks import load_known_solutions, task_by_name
 from robot.gripper import Gripper
@@ -201,3 +201,16 @@ def test_every_known_solution_passes_the_configured_path_checks():
     for name, blocks in load_known_solutions().items():
         for k, b in enumerate(blocks):
             s.check_command(b, k, blocks[:k], list(range(k)), task_by_name(name[:3]).obstacle_polygons)
+
+
+def test_a_tool_over_the_block_cannot_place_an_inverted_trapezoid_but_a_back_face_cup_can():
+    # Turned by 180 degrees the tool's parts lie under the block: the cup (z -0.5..-0.7 below the
+    # centroid) cuts into the square it is put on.
+    support = [Block(SQ, Pose(0.0, 0.5))]
+    # the centroid lies 5/9 of the height from the short base (4/9 from the long one)
+    inverted = Block("trapezoid", Pose(0.0, 1.0 + 5.0 / 9.0 * TRAPEZOID_HEIGHT, 180.0))
+    assert inverted.polygon[:, 1].min() == pytest.approx(1.0)  # the short base lies flush on the square
+    assert not _top_gripper_safety().reachable([inverted], support)[0]
+    cfg = OmegaConf.load(ROOT / "conf/env/robot.yaml").backend.safety
+    shipped = Safety(via_z=cfg.via_z, gripper=instantiate(cfg.gripper, _convert_="all"))
+    assert shipped.reachable([inverted], support)[0]
