@@ -416,22 +416,23 @@ def _flush_segments(
         return e, e, z2, z2, z2
     q, f, g = np.nonzero(anti)
     i, j = i[q], j[q]
-    s, t, n, length = fa.start[i, f], fa.tangent[i, f], fa.normal[i, f], fa.length[i, f]
-    e0, e1 = fb.start[j, g] - s, fb.end[j, g] - s
-    d0 = _dot(e0, n)
-    d1 = _dot(e1, n)
-    u0 = _dot(e0, t)
-    u1 = _dot(e1, t)
+    s, length = fa.start[i, f], fa.length[i, f]
+    nt = np.concatenate((na[q, f], fa.tangent[i, f]), 1).reshape(-1, 2, 2)  # a's normal and tangent
+    e = np.concatenate((fb.start[j, g], fb.end[j, g]), 1).reshape(-1, 2, 2) - s[:, None]  # b's face ends from s
+    # (e_0, e_1) · (n, t), each product written out as _dot writes it: du[:, end, axis]
+    du = e[:, :, None, 0] * nt[:, None, :, 0] + e[:, :, None, 1] * nt[:, None, :, 1]
+    d0, d1, u0, u1 = du[:, 0, 0], du[:, 1, 0], du[:, 0, 1], du[:, 1, 1]
     lo = np.maximum(np.minimum(u0, u1), 0.0)
     hi = np.minimum(np.maximum(u0, u1), length)
     keep = (np.abs(d0) <= tol) & (np.abs(d1) <= tol) & (hi - lo > min_length)
-    i, j, s, t, lo, hi = i[keep], j[keep], s[keep], t[keep], lo[keep], hi[keep]
+    i, j, s, nt, lo, hi = i[keep], j[keep], s[keep], nt[keep], lo[keep], hi[keep]
+    n, t = nt[:, 0], nt[:, 1]
     # Contact normal: the mean of the two outward normals (exactly n for flush faces).
-    nrm = n[keep] - fb.normal[j, g[keep]]
+    nrm = n - fb.normal[j, g[keep]]
     nrm /= np.sqrt(_dot(nrm, nrm))[:, None]
     # Put the segment on the mid-line between the two faces.
     mean_gap = 0.5 * (d0[keep] + d1[keep])
-    mid = 0.5 * mean_gap[:, None] * n[keep]
+    mid = 0.5 * mean_gap[:, None] * n
     p0 = s + lo[:, None] * t + mid
     p1 = s + hi[:, None] * t + mid
     return i, j, p0, p1, nrm

@@ -61,7 +61,8 @@ def _ray_components(ifaces: Interfaces, mu: float | Array) -> Array:
     (``a - (-b)`` is exactly ``a + b``, so the signs may multiply).
     """
     m = len(ifaces)
-    mu_t = np.broadcast_to(np.asarray(mu, np.float64), (m,))[:, None] * ifaces.normal[:, ::-1]  # mu (n_z, n_x)
+    mu = np.asarray(mu, np.float64)
+    mu_t = (mu[:, None] if mu.ndim else mu) * ifaces.normal[:, ::-1]  # mu (n_z, n_x)
     mu_t[:, 0] = -mu_t[:, 0]  # mu t = (-mu n_z, mu n_x)
     wb = np.empty((m, 3, 4))  # (force x, force z, moment) x (column)
     wb[:, :2] = ifaces.normal[:, :, None] + mu_t[:, :, None] * _RAY_SIGN
@@ -86,15 +87,15 @@ def block_columns(ifaces: Interfaces, centroids: Array, mu: float | Array) -> Ar
         return out[:n].reshape(3 * n, 0)
     wb = _ray_components(ifaces, mu)
     x, z = _column_points(ifaces)
-    fx, fz = wb[:, 0], wb[:, 1]
-    im = np.arange(m)
-    c = centroids[ifaces.b]
-    wb[:, 2] = (x - c[:, :1]) * fz - (z - c[:, 1:]) * fx
-    out[ifaces.b, :, im] = 0.0 + wb  # 0.0 +: the same signed zeros as adding into zeros
-    c = centroids[ifaces.a]  # the floor (-1) picks the last block's centroid: it lands in the dropped block
-    wa = -wb
-    wa[:, 2] = -((x - c[:, :1]) * fz - (z - c[:, 1:]) * fx)
-    out[ifaces.a, :, im] = 0.0 + wa
+    blocks = np.concatenate((ifaces.b, ifaces.a))  # the two blocks of each interface: b (+ forces), then a (-)
+    # a = -1 (the floor) picks the last block's centroid: that moment lands in the dropped block
+    c = centroids[blocks].reshape(2, m, 1, 2)
+    moment = (x - c[..., 0]) * wb[:, 1] - (z - c[..., 1]) * wb[:, 0]  # (2, m, 4): about b's centroid, a's
+    w = np.empty((2, m, 3, 4))
+    w[0], w[1] = wb, -wb
+    w[0, :, 2], w[1, :, 2] = moment[0], -moment[1]
+    # 0.0 +: the same signed zeros as adding into zeros; b and a differ, so no entry is written twice
+    out[blocks, :, np.concatenate((np.arange(m), np.arange(m)))] = 0.0 + w.reshape(2 * m, 3, 4)
     return out[:n].reshape(3 * n, 4 * m)
 
 
