@@ -99,6 +99,7 @@ class AgentConfig:
     epsilon_start: float = MISSING
     epsilon_end: float = MISSING
     epsilon_decay_episodes: int = MISSING
+    hindsight: bool = MISSING
     bf16: bool = MISSING
     grad_clip: float = MISSING
     candidate_chunk: int = MISSING
@@ -143,6 +144,7 @@ class TrainConfig:
     engine: Any = MISSING  # conf/engine/*.yaml: rigid-body engine settings (bbrl.world.EngineSettings)
     seed: int = MISSING
     device: str = MISSING
+    torch_threads: int | None = MISSING  # intra-op threads (None: torch's default)
     resume: str | None = MISSING
     stop_after_episode: int | None = MISSING  # end the run after this episode (used to test resume)
 

@@ -66,7 +66,10 @@ def benchmark_figure(tasks: Sequence[Task], solutions: dict[str, list[Block]], o
 
 
 def training_statistics(metrics: Sequence[dict[str, float]], out: Path, title: str | None = None) -> Path:
-    """The paper's episode-statistics figure: solved tasks, mean return, mean blocks against episode."""
+    """The paper's episode-statistics figure: solved tasks, mean return, mean blocks against episode.
+
+    The solved-task panel also shows the solutions whose structure stands in the engine.
+    """
     ep = [m["episode"] for m in metrics]
     panels = [
         ("train/solved_tasks", "solved tasks"),
@@ -75,10 +78,14 @@ def training_statistics(metrics: Sequence[dict[str, float]], out: Path, title: s
     ]
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.0))
     for ax, (key, label) in zip(axes, panels, strict=True):
-        ax.plot(ep, [m[key] for m in metrics], "-o", ms=2.5, lw=1.2)
+        ax.plot(ep, [m[key] for m in metrics], "-o", ms=2.5, lw=1.2, label="targets reached")
         ax.set_xlabel("episode")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    if "train/solved_standing" in metrics[0]:
+        axes[0].plot(ep, [m["train/solved_standing"] for m in metrics], "-s", ms=2.0, lw=1.0,
+                     label="... and standing in the engine")  # fmt: skip
+        axes[0].legend(fontsize=7, loc="lower right")
     n_tasks = metrics[0].get("train/n_tasks")
     if n_tasks:
         axes[0].set_ylim(0, n_tasks + 0.5)

@@ -72,7 +72,11 @@ def windows(n: int, n_step: int, explored: torch.Tensor | None = None) -> torch.
 
 
 def compact(
-    transitions: list[TensorDictBase], n_step: int = 1, gamma: float = 0.9, dead_end_future: torch.Tensor | None = None
+    transitions: list[TensorDictBase],
+    n_step: int = 1,
+    gamma: float = 0.9,
+    dead_end_future: torch.Tensor | None = None,
+    on_policy: bool = True,
 ) -> tuple[TensorDict, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stored form of one episode's env transitions, and ``φ(A')`` (its ``ends``, ``reach``) of the greedy choices.
 
@@ -84,6 +88,10 @@ def compact(
     ``γ^{m_t}`` and the ``next_*`` fields describe ``S_{t+m_t}``; ``n_step = 1`` is Algorithm 1's
     one-step target. Step ``t + m_t``'s ``greedy_action`` is the rollout's greedy choice at
     ``S_{t+m_t}``.
+
+    ``on_policy=False`` (a relabelled episode, :mod:`bbrl.hindsight`: its actions were chosen for
+    another task, so none is known to be greedy for this one): one-step windows, and no
+    rollout choice is offered as ``A'`` (it is computed by the target network when sampled).
 
     ``dead_end_future``: when given and the episode ended in a dead end, the future it cut
     short is charged. Every transition whose window reaches the end gets
@@ -98,6 +106,8 @@ def compact(
     acts = cands[rows, action]
     reach = td["candidate_reach"][rows, action] if "candidate_reach" in td.keys() else torch.zeros(n, dtype=torch.int64)
     explored = (td["greedy_action"].reshape(n) != action) if "greedy_action" in td.keys() else None
+    if not on_policy:
+        explored = torch.ones(n, dtype=torch.bool)
     m = windows(n, n_step, explored)  # steps until the bootstrap state
     last = rows + m - 1  # the step whose "next" is the bootstrap state
     weights = torch.zeros(n, n)
@@ -130,7 +140,7 @@ def compact(
     greedy_next = torch.zeros((n, *cands.shape[-2:]), dtype=torch.bool)
     greedy_ends = torch.zeros(n, dtype=torch.bool)
     greedy_reach = torch.zeros(n, dtype=torch.float32)
-    if "greedy_action" in td.keys():
+    if "greedy_action" in td.keys() and on_policy:
         g = td["greedy_action"].reshape(n)
         has = last + 1 < n
         nxt = (last + 1)[has]
@@ -159,7 +169,8 @@ class TransitionReplay:
     """Uniform replay of compact transitions with the ``A'`` cache (see the module docstring)."""
 
     def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0, n_step: int = 1,
-                 gamma: float = 0.9, dead_end_cost: bool = False) -> None:  # fmt: skip
+                 gamma: float = 0.9, dead_end_cost: bool = False, task_images: torch.Tensor | None = None,
+                 reward_fields: torch.Tensor | None = None) -> None:  # fmt: skip
         self.capacity = int(capacity)
         self.dead_end_cost = bool(dead_end_cost)
         self.n_step = int(n_step)
@@ -175,6 +186,33 @@ class TransitionReplay:
         self.cache_version = torch.full((self.capacity,), -1, dtype=torch.int64)
         self.recomputed = 0  # how many A' were recomputed (statistics)
         self.candidates_evaluated = 0
+        # The task table that ``task_index`` indexes: the env's tasks, then the relabelled ones (add_task).
+        self._task_images = task_images.clone() if task_images is not None else torch.zeros(0, 2, d, d)
+        self._reward_fields = reward_fields.clone() if reward_fields is not None else torch.zeros(0, 2, d, d)
+        self.n_tasks = len(self._task_images)
+
+    @property
+    def task_images(self) -> torch.Tensor:
+        """ξ(T) of every task a stored transition may name, ``(n_tasks, 2, d, d)``."""
+        return self._task_images[: self.n_tasks]
+
+    @property
+    def reward_fields(self) -> torch.Tensor:
+        """w(T) of every task a stored transition may name, ``(n_tasks, 2, d, d)``."""
+        return self._reward_fields[: self.n_tasks]
+
+    def add_task(self, task_image: torch.Tensor, reward_field: torch.Tensor) -> int:
+        """Add a task (a relabelled one) to the table; returns its ``task_index``."""
+        if self.n_tasks == len(self._task_images):  # grow by doubling
+            grow = max(16, self.n_tasks)
+            self._task_images = torch.cat([self._task_images, self._task_images.new_zeros(grow, *task_image.shape)])
+            self._reward_fields = torch.cat(
+                [self._reward_fields, self._reward_fields.new_zeros(grow, *reward_field.shape)]
+            )
+        self._task_images[self.n_tasks] = task_image
+        self._reward_fields[self.n_tasks] = reward_field
+        self.n_tasks += 1
+        return self.n_tasks - 1
 
     def __len__(self) -> int:
         return len(self.buffer)
@@ -191,18 +229,20 @@ class TransitionReplay:
         return per_block * sum(self.gamma**j for j in range(max(int(remaining), 0)))
 
     def add_episode(
-        self, transitions: list[TensorDictBase], version: int, max_blocks: int | None = None
+        self, transitions: list[TensorDictBase], version: int, max_blocks: int | None = None, on_policy: bool = True
     ) -> torch.Tensor:
         """Store an episode's transitions; their ``A'`` is the rollout's greedy choice, valid for ``version``.
 
         With ``max_blocks`` given and ``dead_end_cost`` on, a dead end is charged the unused budget.
+        ``on_policy=False`` for a relabelled episode (see :func:`compact`).
         """
         if not transitions:
             return torch.zeros(0, dtype=torch.int64)
         future = None
         if self.dead_end_cost and max_blocks is not None:
             future = self.dead_end_future(int(max_blocks) - int(transitions[-1]["next", "n_blocks"]))
-        data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future)
+        data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future,
+                                                               on_policy=on_policy)  # fmt: skip
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends
@@ -279,8 +319,11 @@ class TransitionReplay:
         )
 
     def state_dict(self) -> dict:
+        """What a checkpoint needs: the stored transitions (only the filled part), the A' cache, the generator."""
+        n = len(self)
         return {
-            "buffer": self.buffer.state_dict(),
+            "data": self.buffer.storage[:n].clone() if n else None,
+            "writer": self.buffer._writer.state_dict(),  # the cursor, for a buffer that wrapped around
             "next_action": self.next_action[: len(self)].clone(),
             "next_action_ends": self.next_action_ends.clone(),
             "next_action_reach": self.next_action_reach.clone(),
@@ -288,10 +331,16 @@ class TransitionReplay:
             "generator": self.generator.get_state(),
             "recomputed": self.recomputed,
             "candidates_evaluated": self.candidates_evaluated,
+            "task_images": self.task_images.clone(),
+            "reward_fields": self.reward_fields.clone(),
         }
 
     def load_state_dict(self, state: dict) -> None:
-        self.buffer.load_state_dict(state["buffer"])
+        if len(self):
+            raise RuntimeError("TransitionReplay.load_state_dict needs an empty buffer")
+        if state["data"] is not None:
+            self.buffer.extend(state["data"])  # slots 0..n-1 as they were
+            self.buffer._writer.load_state_dict(state["writer"])
         n = len(state["next_action"])
         self.next_action[:n] = state["next_action"]
         self.next_action_ends.copy_(state["next_action_ends"])
@@ -303,3 +352,7 @@ class TransitionReplay:
         self.buffer.set_rng(self.generator)
         self.recomputed = int(state["recomputed"])
         self.candidates_evaluated = int(state["candidates_evaluated"])
+        if "task_images" in state:
+            self._task_images = state["task_images"].clone()
+            self._reward_fields = state["reward_fields"].clone()
+            self.n_tasks = len(self._task_images)

@@ -7,7 +7,9 @@
       config_resolved.yaml       the resolved config
       meta.json                  git commit and dirty flag, package versions, seed, command, host
       metrics.csv                one row per episode (train/*, loss/*, perf/*), rewritten each episode
-      records.csv                one row per (episode, task): solved, blocks, return, outcome
+      records.csv                one row per (episode, task, kind): greedy pass or exploring rollout;
+                                 solved, stands (solved and standing in the engine, placed exactly),
+                                 blocks, return, outcome
       logs/                      torchrl logger output (CSV scalars, or TensorBoard events)
       checkpoints/last.pt        everything needed to resume (written atomically after every episode)
       recordings/*.rrd           Rerun recordings of evaluation episodes
@@ -35,7 +37,7 @@ from bbrl.config import REPO_ROOT
 
 PACKAGES = ("torch", "torchrl", "tensordict", "hydra-core", "numpy", "scipy", "shapely", "clarabel", "cvxpy",
             "rerun-sdk", "opencv-python-headless")  # fmt: skip
-RECORD_FIELDS = ("episode", "task", "solved", "n_blocks", "return", "outcome")
+RECORD_FIELDS = ("episode", "kind", "task", "solved", "stands", "n_blocks", "return", "outcome")
 
 
 def git_state(root: Path = REPO_ROOT) -> dict[str, object]:

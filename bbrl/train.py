@@ -31,11 +31,15 @@ import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from torchrl.objectives import HardUpdate
 
-from bbrl import config
+from bbrl import config, features
+from bbrl.certify import stands
 from bbrl.env import AssemblyEnv
+from bbrl.geometry import Block, Pose
+from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures
 from bbrl.policy import SuccessorFeaturePolicy
@@ -43,6 +47,7 @@ from bbrl.progress import progress_bar
 from bbrl.replay import TransitionReplay
 from bbrl.rollout import EpisodeResult, recording_path, run_episode, summarize
 from bbrl.tracking import RunTracker, atomic_torch_save
+from bbrl.world import EngineSettings
 
 log = logging.getLogger(__name__)
 config.register()
@@ -85,6 +90,8 @@ class Learner:
     policy: SuccessorFeaturePolicy
     target_version: int = 0  # how many times θ̄ ← θ ran (the A' cache is valid for one version)
     grad_steps: int = 0
+    hindsight_episodes: int = 0  # relabelled episodes stored (agent.hindsight)
+    last_checkpoint_s: float = 0.0  # seconds the last checkpoint took to write
 
 
 def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, device: torch.device) -> Learner:
@@ -96,7 +103,8 @@ def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, devi
     target_updater = HardUpdate(loss, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
     replay = TransitionReplay(capacity, int(a.batch_size), env.feature_spec, seed=seed, n_step=int(a.n_step),
-                              gamma=float(a.gamma), dead_end_cost=bool(a.dead_end_cost))  # fmt: skip
+                              gamma=float(a.gamma), dead_end_cost=bool(a.dead_end_cost),
+                              task_images=env.task_images, reward_fields=env.reward_fields)  # fmt: skip
     policy = SuccessorFeaturePolicy(net, epsilon=float(a.epsilon_start), seed=seed, chunk=int(a.candidate_chunk))
     return Learner(net, net_config, loss, target_updater, optimizer, replay, policy)
 
@@ -105,12 +113,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     """Algorithm 1. Returns the run summary (also written to ``summary.json``)."""
     cfg, run_dir, ckpt = _resume_or_start(cfg, run_dir)
     torch.manual_seed(int(cfg.seed))
-    torch.set_num_threads(max(1, torch.get_num_threads()))
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(int(cfg.torch_threads))
     a = cfg.agent
     device = torch.device(cfg.device)
     env = config.env_from(cfg)
+    engine = instantiate(cfg.engine)  # the independent judge of the solutions the curve counts
     learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), device)
-    images = (env.task_images.to(device), env.reward_fields.to(device))
     tracker = RunTracker(run_dir, OmegaConf.to_yaml(cfg, resolve=True), int(cfg.seed), str(cfg.logger.backend),
                          resumed_from_episode=ckpt["episode"] if ckpt else None)  # fmt: skip
     start = _restore(ckpt, learner, env, tracker) if ckpt else 0
@@ -133,25 +142,37 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 results = [_collect(env, learner, ti, cfg, run_dir, episode) for ti in range(len(env.tasks))]
             timers.seconds["inference"] = policy.inference_seconds - inference0
             rollout_steps = sum(len(r.steps) for r in results)
+            explored = results if policy.epsilon > 0 else []
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
+            images = (learner.replay.task_images.to(device), learner.replay.reward_fields.to(device))
             losses, n_recomputed = _update(learner, a, images, device, timers)
 
             # With ε > 0 the rollouts explore; the solved-task curve comes from a greedy pass (not stored).
             if policy.epsilon > 0:
                 eps, policy.epsilon = policy.epsilon, 0.0
-                results = [run_episode(env, policy, ti, gamma=float(a.gamma)) for ti in range(len(env.tasks))]
+                with timers("greedy"):
+                    results = [run_episode(env, policy, ti, gamma=float(a.gamma)) for ti in range(len(env.tasks))]
                 policy.epsilon = eps
 
+            with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
+                standing = [_stands(r, engine) for r in results]
+                standing_explored = [_stands(r, engine) for r in explored]
             s = summarize(results)
+            s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
             row = _metrics_row(episode, s, len(env.tasks), learner, losses, timers, rollout_steps, n_recomputed,
                                policy.n_candidates_evaluated - n_evaluated0, time.perf_counter() - t_run)  # fmt: skip
-            tracker.log_episode(row, _records(episode, results))
+            records = _records(episode, results, standing, "greedy") + _records(
+                episode, explored, standing_explored, "explore"
+            )
+            tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
             bar.set_postfix_str(f"solved {s['solved']}/{len(env.tasks)}")
+            t_ckpt = time.perf_counter()
             _save_checkpoint(run_dir, episode, cfg, learner, env, tracker, time.perf_counter() - t_run)
+            learner.last_checkpoint_s = time.perf_counter() - t_ckpt
             if cfg.stop_after_episode is not None and episode >= int(cfg.stop_after_episode):
                 log.info("stopping after episode %d (stop_after_episode)", episode)
                 return {"stopped_after": episode, "run_dir": str(run_dir)}
@@ -170,6 +191,16 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     r = run_episode(env, learner.policy, task_index, gamma=float(cfg.agent.gamma), record_to=path,
                     recording_id=f"{task.name}-ep{episode}", keep_transitions=True)  # fmt: skip
     learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=task.max_blocks)
+    if bool(cfg.agent.hindsight):
+        # the failed episode, retold as the solution of the task it did solve (bbrl.hindsight)
+        slot = learner.replay.n_tasks
+        relabelled = relabel(task, r.transitions, env.feature_spec, slot)
+        if relabelled is not None:
+            new_task, steps = relabelled
+            learner.replay.add_task(torch.from_numpy(features.task_image(new_task, env.feature_spec)),
+                                    torch.from_numpy(features.reward_field(new_task, env.feature_spec)))  # fmt: skip
+            learner.replay.add_episode(steps, learner.target_version, max_blocks=task.max_blocks, on_policy=False)
+            learner.hindsight_episodes += 1
     r.transitions.clear()
     return r
 
@@ -248,6 +279,7 @@ def _save_checkpoint(run_dir: Path, episode: int, cfg: DictConfig, learner: Lear
             "env": env.state_dict(),
             "target_version": learner.target_version,
             "grad_steps": learner.grad_steps,
+            "hindsight_episodes": learner.hindsight_episodes,
             "metrics": tracker.metrics,
             "records": tracker.records,
             "elapsed_s": elapsed_s,
@@ -265,6 +297,7 @@ def _restore(ckpt: dict[str, Any], learner: Learner, env: AssemblyEnv, tracker: 
     learner.policy.rng.bit_generator.state = ckpt["rng"]["policy"]
     env.load_state_dict(ckpt["env"])
     learner.target_version, learner.grad_steps = ckpt["target_version"], ckpt["grad_steps"]
+    learner.hindsight_episodes = int(ckpt.get("hindsight_episodes", 0))
     tracker.restore(ckpt["metrics"], ckpt["records"])
     log.info("resumed %s after episode %d", tracker.run_dir, ckpt["episode"])
     return int(ckpt["episode"])
@@ -283,6 +316,7 @@ def _metrics_row(episode: int, s: dict[str, Any], n_tasks: int, learner: Learner
         "episode": episode,
         "train/solved_tasks": s["solved"],
         "train/n_tasks": n_tasks,
+        "train/solved_standing": s["solved_standing"],
         "train/mean_return": s["mean_return"],
         "train/mean_blocks": s["mean_blocks"],
         "train/epsilon": learner.policy.epsilon,
@@ -293,26 +327,41 @@ def _metrics_row(episode: int, s: dict[str, Any], n_tasks: int, learner: Learner
         "perf/env_s": round(t["rollout"] - t["inference"], 3),
         "perf/update_s": round(t["update"], 3),
         "perf/target_select_s": round(t["target_select"], 3),
+        "perf/greedy_s": round(t["greedy"], 3),
+        "perf/engine_check_s": round(t["engine_check"], 3),
+        "perf/last_checkpoint_s": round(learner.last_checkpoint_s, 3),
         "perf/env_steps_per_s": round(rollout_steps / t["rollout"], 3) if t["rollout"] > 0 else 0.0,
         "perf/candidates_evaluated": n_evaluated,
         "perf/targets_recomputed": n_recomputed,
         "perf/elapsed_s": round(elapsed_s, 3),
         "buffer/size": len(learner.replay),
+        "buffer/hindsight_episodes": learner.hindsight_episodes,
         "optim/grad_steps": learner.grad_steps,
     }
 
 
-def _records(episode: int, results: list[EpisodeResult]) -> list[dict[str, object]]:
-    """One ``records.csv`` row per task of the episode."""
-    return [{"episode": episode, "task": r.task, "solved": r.solved, "n_blocks": r.n_blocks,
-             "return": round(r.ret, 6), "outcome": r.outcome} for r in results]  # fmt: skip
+def _stands(result: EpisodeResult, engine: EngineSettings) -> bool:
+    """Solved, with a structure that stands in the engine at every step when its blocks are placed exactly."""
+    if not result.solved:
+        return False
+    blocks = [Block(str(p["shape"]), Pose(float(p["x"]), float(p["z"]), float(p["theta"])))
+              for p in result.placements]  # fmt: skip
+    return stands(blocks, engine)[0]
+
+
+def _records(episode: int, results: list[EpisodeResult], standing: list[bool], kind: str) -> list[dict[str, object]]:
+    """One ``records.csv`` row per task and rollout kind ("greedy": the curve; "explore": the stored rollouts)."""
+    return [{"episode": episode, "kind": kind, "task": r.task, "solved": r.solved, "stands": st,
+             "n_blocks": r.n_blocks, "return": round(r.ret, 6), "outcome": r.outcome}
+            for r, st in zip(results, standing, strict=True)]  # fmt: skip
 
 
 def _log_episode(row: dict[str, float], episodes: int) -> None:
     log.info(
-        "episode %3d/%d  solved %2d/%d  return %7.3f  blocks %4.1f  loss %.4g  eps %.2f  "
+        "episode %3d/%d  solved %2d/%d (standing %2d)  return %7.3f  blocks %4.1f  loss %.4g  eps %.2f  "
         "%.1fs (rollout %.1f, update %.1f, targets %.1f)",
-        row["episode"], episodes, row["train/solved_tasks"], row["train/n_tasks"], row["train/mean_return"],
+        row["episode"], episodes, row["train/solved_tasks"], row["train/n_tasks"], row["train/solved_standing"],
+        row["train/mean_return"],
         row["train/mean_blocks"], row["loss/sf"], row["train/epsilon"], row["perf/episode_s"], row["perf/rollout_s"],
         row["perf/update_s"], row["perf/target_select_s"],
     )  # fmt: skip
@@ -337,7 +386,15 @@ def _finish(cfg: DictConfig, run_dir: Path, env: AssemblyEnv, policy: SuccessorF
         + "\n", encoding="utf-8",
     )  # fmt: skip
     solved = [int(m["train/solved_tasks"]) for m in tracker.metrics]
-    best = max(solved)
+    standing = [int(m.get("train/solved_standing", 0)) for m in tracker.metrics]
+    best, best_standing = max(solved), max(standing)
+    first: dict[str, int | None] = {t.name: None for t in env.tasks}
+    first_standing: dict[str, int | None] = {t.name: None for t in env.tasks}
+    for rec in tracker.records:  # in episode order; any rollout, greedy or exploring
+        if str(rec["solved"]) == "True" and first[str(rec["task"])] is None:
+            first[str(rec["task"])] = int(rec["episode"])
+        if str(rec.get("stands")) == "True" and first_standing[str(rec["task"])] is None:
+            first_standing[str(rec["task"])] = int(rec["episode"])
     summary = {
         "episodes": len(solved),
         "n_tasks": len(env.tasks),
@@ -345,7 +402,13 @@ def _finish(cfg: DictConfig, run_dir: Path, env: AssemblyEnv, policy: SuccessorF
         "solved_last": solved[-1],
         "best": best,
         "best_episode": solved.index(best) + 1,
+        "solved_standing_at": {str(e): standing[e - 1] for e in (10, 50) if e <= len(standing)},
+        "best_standing": best_standing,
+        "best_standing_episode": standing.index(best_standing) + 1,
+        "first_success": first,
+        "first_standing_success": first_standing,
         "final_eval_solved": final["solved"],
+        "final_eval_outcomes": final["outcomes"],
         "wall_clock_s": round(wall_clock_s, 1),
         "seed": int(cfg.seed),
     }

@@ -16,6 +16,7 @@ defaults:
 
 seed: 0
 device: cpu            # cuda when asked
+torch_threads: null    # intra-op threads (null: torch's default); 1 when several runs share the cores
 resume: null           # resume=RUN_DIR continues a stopped or killed run from its last checkpoint
 stop_after_episode: null
 

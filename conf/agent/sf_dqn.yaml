@@ -15,6 +15,7 @@ dead_end_cost: false        # true: a dead end costs the unused block budget, li
 epsilon_start: 0.5          # epsilon-greedy data collection (0: greedy rollouts, as Algorithm 1 prints)
 epsilon_end: 0.05
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes
+hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
 bf16: true                  # bf16 autocast + channels-last on CPU (about 4x faster on AMX/AVX512-bf16 cores)
 grad_clip: 10.0
 candidate_chunk: 256        # candidates per U-Net call
