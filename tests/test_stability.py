@@ -392,6 +392,16 @@ def test_a_redundant_vertex_on_an_edge_or_a_repeated_vertex_is_merged():
         assert r.margin == pytest.approx(plain.margin, abs=1e-9)
 
 
+def test_an_array_of_polygons_each_with_a_redundant_vertex_is_checked_as_the_merged_polygons():
+    # equal vertex counts (one (n, 5, 2) array) but every polygon has a vertex on an edge: merged, not rejected
+    clean = [sq(0, 0.5), sq(0.3, 1.5), sq(0.1, 2.5)]
+    padded = np.stack([np.insert(p, 1, (p[0] + p[1]) / 2, axis=0) for p in clean])
+    for contact in (ContactModel(), ContactModel(side_mu=0.0, min_margin=0.02)):
+        r, ref = stability.check(padded, contact), stability.check(clean, contact)
+        assert (r.stable, r.status, r.n_interfaces) == (ref.stable, ref.status, ref.n_interfaces)
+        assert r.margin == pytest.approx(ref.margin, abs=1e-9)
+
+
 def test_a_reflex_vertex_is_rejected_with_its_polygon_index():
     dart = [[0, 0], [2, 0], [1, 0.5], [2, 1], [0, 1]]
     with pytest.raises(stability.InvalidAssemblyError, match=r"polygon 1: not convex \(reflex vertex at \(1, 0.5\)\)"):

@@ -54,10 +54,11 @@ KKT_RTOL = 1e-9
 def nnls(A: Array, w: Array, maxiter: int) -> tuple[Array, float]:
     """``scipy.optimize.nnls(A, w, maxiter=maxiter)`` for finite float64 arrays: ``(x, rnorm)``.
 
-    The public function first copies and scans its inputs for NaN and infinity (``asarray_chkfinite``),
-    which took 0.03 of a 0.08 ms solve at 10 blocks; matrices assembled from validated polygons are
-    finite, so the compiled solver is called on them directly. Raises ``RuntimeError`` when the
-    iteration limit is reached, as the public function does.
+    The public function first converts and scans its inputs for NaN and infinity (``asarray_chkfinite``)
+    behind a deprecation wrapper, a few microseconds per call that the feasible set pays ~30 times per
+    state; matrices assembled from validated polygons are finite, so the compiled solver is called on
+    them directly (the same result, bit for bit). Raises ``RuntimeError`` when the iteration limit is
+    reached, as the public function does.
     """
     if _compiled_nnls is None:  # pragma: no cover
         return _checked_nnls(A, w, maxiter=maxiter)
