@@ -74,6 +74,8 @@ class ContactModel:
 
     def friction(self, normals: Array) -> Array:
         """Friction coefficient of each contact from its unit normal ``(m, 2)``: ``side_mu`` on vertical faces."""
+        if self.side_mu == self.mu:  # the paper's RBE: one coefficient everywhere
+            return np.full(len(normals), self.mu)
         side = np.abs(np.asarray(normals)[:, 1]) < SIDE_NORMAL_Z
         return np.where(side, self.side_mu, self.mu)
 
