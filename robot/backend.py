@@ -109,6 +109,8 @@ class RobotBackend(Backend):
         self.reachability_mask = bool(reachability_mask)
         if camera is not None:
             camera.attach(driver)
+        self._seed: int | None = None  # set by seed(): then every reset reseeds driver and camera
+        self._seeded_episodes = 0
         self._ids: list[int] = []  # marker ids in placement order
         self._known: dict[int, Block] = {}  # last observed block per marker id
         self._episode = -1
@@ -125,6 +127,11 @@ class RobotBackend(Backend):
         self._episode += 1
         self._step = 0
         self.last_observation = None
+        if self._seed is not None:  # one noise stream per episode, whatever the episodes before it drew
+            self._seeded_episodes += 1
+            if self._seeded_episodes > 1:  # the first one draws from the seed itself
+                s = int(np.random.SeedSequence([self._seed, self._seeded_episodes]).generate_state(1)[0])
+                self._seed_parts(s)
         if self.driver.moves_blocks and self.camera is not None:
             try:
                 obs = self.perception.detect(self.camera.capture())
@@ -136,6 +143,18 @@ class RobotBackend(Backend):
         return ()
 
     def seed(self, seed: int | None) -> None:
+        """Seed the driver (``seed``) and the camera (``seed + 1``); each later :meth:`reset` reseeds both.
+
+        The first episode after a seed draws from ``seed`` itself, episode ``k > 1`` from its own
+        stream (derived from ``seed`` and ``k``), so a
+        change in one episode (a step aborted, another placement chosen) leaves the noise of the
+        others as it was: two variants of a closed-loop run meet the same noise task by task.
+        """
+        self._seed = None if seed is None else int(seed)
+        self._seeded_episodes = 0
+        self._seed_parts(seed)
+
+    def _seed_parts(self, seed: int | None) -> None:
         for part, s in ((self.driver, seed), (self.camera, None if seed is None else seed + 1)):
             if part is not None:
                 part.seed(s)

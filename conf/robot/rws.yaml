@@ -8,7 +8,7 @@ driver:
   task: T_ROB1
   module: BBRL
   work_object: null          # path of the calibrated work object JSON (default: $BBRL_WORK_OBJECT)
-  block_size_mm: ${env.backend.safety.gripper.block_size_mm}   # conf/env/robot.yaml
+  block_size_mm: 50.0        # the same as env.backend.safety.gripper.block_size_mm (tests/robot check it)
   tool_orientation: [0.7071068, 0.7071068, 0.0, 0.0]
   # Axis configuration (robot/README.md, "Axis configuration"): teach one target over the
   # construction space with the block at theta = 0 and copy its confdata and joint 6 here.
@@ -17,7 +17,7 @@ driver:
   joint6_limits_deg: [-270.0, 270.0]   # UNVERIFIED for the CRB 15000: check the product specification / MOC.cfg
   wrist_margin_deg: 10.0
   wrist_sign: 1              # +1: tool z along the flange z (the shipped tool data)
-  via_z: ${env.backend.safety.via_z}   # conf/env/robot.yaml: the via point the safety check sweeps
+  via_z: 13.0                # block units: the via point; the same as env.backend.safety.via_z, the path swept
   command_timeout_s: 60.0
   poll_interval_s: 0.05
   request_timeout_s: 5.0

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
+from omegaconf import OmegaConf
 
 from bbrl import config
 from bbrl.assembly import Assembly, Physics
@@ -237,3 +238,31 @@ def test_the_post_choice_check_still_aborts_an_unreachable_command():
 def test_with_the_reachability_mask_off_every_candidate_is_offered():
     backend = config.backend_from(_compose("sim"), reachability_mask=False)
     assert backend.admissible(UNDER, (), (Block("square", Pose(0.0, 0.5)),)) is None
+
+
+def test_an_episodes_placement_noise_does_not_depend_on_the_episodes_before_it():
+    task = task_by_name("t01")
+    first = [Block("square", Pose(0.0, 0.5)), Block("square", Pose(0.0, 1.5))]
+    second = [Block("square", Pose(2.0, 0.5))]
+
+    def released(episodes):
+        driver = SimDriver(noise_xz=0.05, noise_theta_deg=1.0)
+        backend = RobotBackend(driver, None)
+        backend.seed(7)
+        for commands in episodes:
+            _run(backend, task, commands)
+        return driver.last_released
+
+    # the second episode after a two-block first one, after a one-block one, and after none
+    a = released([first, second])
+    b = released([first[:1], second])
+    c = released([[], second])
+    assert a == b == c
+    assert released([second]) != a  # the first episode after the seed draws from another stream
+
+
+def test_the_abb_cell_moves_along_the_path_the_safety_check_sweeps():
+    rws = OmegaConf.load(ROOT / "conf/robot/rws.yaml").driver
+    safety = OmegaConf.load(ROOT / "conf/env/robot.yaml").backend.safety
+    assert rws.via_z == safety.via_z
+    assert rws.block_size_mm == safety.gripper.block_size_mm
