@@ -12,6 +12,7 @@ without a schema field is a typo (``tests/test_config.py`` composes every group 
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,7 +25,9 @@ from bbrl.backend import Backend
 from bbrl.features import FeatureSpec
 from bbrl.placements import ActionSet
 from bbrl.stability import ContactModel
-from bbrl.tasks import Task, TaskError, benchmark_tasks, load_tasks
+from bbrl.tasks import Task, TaskError, benchmark_tasks, load_known_solutions, load_tasks
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from bbrl.env import AssemblyEnv
@@ -77,6 +80,7 @@ class TasksConfig:
     kind: str = MISSING
     names: list[str] | None = MISSING
     files: list[str] = MISSING
+    transform: str = MISSING  # none | mirror | shift+1 | shift-1 (bbrl.variants)
 
 
 @dataclass
@@ -194,14 +198,27 @@ def tasks_from(cfg: DictConfig | TasksConfig) -> list[Task]:
     """
     if cfg.kind == "benchmark":
         try:
-            return benchmark_tasks(list(cfg.names) if cfg.names else None)
+            tasks = benchmark_tasks(list(cfg.names) if cfg.names else None)
         except TaskError as exc:
             raise TaskError(f"tasks.names: {exc}") from None
-    if cfg.kind == "files":
+    elif cfg.kind == "files":
         if not cfg.files:
             raise TaskError("tasks=files needs tasks.files=[a.yaml,b.yaml]")
-        return load_tasks([Path(f) for f in cfg.files])
-    raise TaskError(f"tasks.kind: expected 'benchmark' or 'files', got {cfg.kind!r}")
+        tasks = load_tasks([Path(f) for f in cfg.files])
+    else:
+        raise TaskError(f"tasks.kind: expected 'benchmark' or 'files', got {cfg.kind!r}")
+    transform = str(cfg.transform)
+    if transform == "none":
+        return tasks
+    from bbrl.variants import variants
+
+    solutions = load_known_solutions() if cfg.kind == "benchmark" else None
+    out, dropped = variants(tasks, transform, solutions)
+    for why in dropped:
+        log.warning("tasks.transform=%s: %s (not evaluated)", transform, why)
+    if not out:
+        raise TaskError(f"tasks.transform={transform}: no selected task has that variant ({'; '.join(dropped)})")
+    return out
 
 
 def contact_from(cfg: DictConfig | PhysicsConfig) -> ContactModel:

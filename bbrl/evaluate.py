@@ -24,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 
 from bbrl import config
 from bbrl.assembly import Physics
+from bbrl.features import FeatureSpec
 from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
 from bbrl.progress import progress_bar
 from bbrl.rollout import EpisodeResult, recording_path, result_table, run_episode, summarize
@@ -46,6 +47,7 @@ def make_policy(
     plan_angle_tolerance_deg: float,
     checkpoint: str | None,
     device: str,
+    feature_spec: FeatureSpec | None = None,
 ) -> TensorDictModuleBase:
     """A policy by name, built with every setting it takes.
 
@@ -57,8 +59,9 @@ def make_policy(
         beam_width: The beam planner's width.
         plan_tolerance: The beam planner keeps its plan while every observed block is this close to it.
         plan_angle_tolerance_deg: ... and turned by at most this much.
-        checkpoint: A ``.pt`` file or a training run directory (``checkpoint`` only).
+        checkpoint: A policy file (``policy.pt``), a training checkpoint or a run directory (``checkpoint`` only).
         device: Where the trained network runs (``checkpoint`` only).
+        feature_spec: The env's features; a trained policy with other features is refused (``checkpoint`` only).
     """
     if name == "random":
         return RandomPolicy(seed)
@@ -72,7 +75,7 @@ def make_policy(
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a .pt file or a training run directory)")
         from bbrl.policy import load_policy
 
-        return load_policy(checkpoint, device=device)
+        return load_policy(checkpoint, device=device, feature_spec=feature_spec)
     raise ValueError(f"policy must be one of {POLICIES}, got {name!r}")
 
 
@@ -81,7 +84,7 @@ def policy_from(cfg: DictConfig, tasks: list[Task], physics: Physics) -> TensorD
     return make_policy(str(cfg.policy), tasks, physics, seed=int(cfg.seed), beam_width=int(cfg.beam_width),
                        plan_tolerance=float(cfg.plan_tolerance),
                        plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg), checkpoint=cfg.checkpoint,
-                       device=str(cfg.device))  # fmt: skip
+                       device=str(cfg.device), feature_spec=config.features_from(cfg.features))  # fmt: skip
 
 
 def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:

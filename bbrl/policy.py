@@ -30,7 +30,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from bbrl.features import CHANNELS
+from bbrl.features import CHANNELS, FeatureSpec
 from bbrl.nets import SuccessorFeatures
 
 
@@ -135,17 +135,55 @@ class SuccessorFeaturePolicy(TensorDictModuleBase):
         return tensordict
 
 
-def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0) -> SuccessorFeaturePolicy:
-    """A greedy policy from a training checkpoint (a ``.pt`` file, or a run directory: its latest checkpoint)."""
+def save_policy(path: str | Path, net: SuccessorFeatures, net_config: dict, features: dict,
+                meta: dict | None = None) -> Path:  # fmt: skip
+    """A trained policy on its own (no replay buffer, no optimiser): what :func:`load_policy` rebuilds it from.
+
+    ``features`` is the run's ``features`` config (:class:`bbrl.features.FeatureSpec` fields): Q is
+    ⟨Ψ, w⟩ with w built from it, so a policy is only meaningful with the same features.
+    """
+    from bbrl.tracking import atomic_torch_save
+
+    p = Path(path)
+    atomic_torch_save(
+        {"kind": "bbrl-policy", "net": net.state_dict(), "net_config": dict(net_config), "features": dict(features),
+         "meta": dict(meta or {})},
+        p,
+    )  # fmt: skip
+    return p
+
+
+def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0,
+                feature_spec: FeatureSpec | None = None) -> SuccessorFeaturePolicy:  # fmt: skip
+    """A greedy policy from a policy file (:func:`save_policy`), a training checkpoint, or a run directory.
+
+    With ``feature_spec`` (the env's), a policy trained with other features is refused with the
+    fields that differ.
+    """
     p = Path(path)
     if p.is_dir():
-        p = p / "checkpoints" / "last.pt"
+        p = p / "policy.pt" if (p / "policy.pt").exists() else p / "checkpoints" / "last.pt"
     if not p.exists():
-        raise FileNotFoundError(f"no checkpoint at {p}")
+        raise FileNotFoundError(f"no policy or checkpoint at {p}")
     ckpt = torch.load(p, map_location=device, weights_only=False)
-    if "net" not in ckpt or "net_config" not in ckpt:
-        raise ValueError(f"{p} is not a bbrl training checkpoint (keys: {sorted(ckpt)[:8]})")
+    if not isinstance(ckpt, dict) or "net" not in ckpt or "net_config" not in ckpt:
+        keys = sorted(ckpt)[:8] if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise ValueError(f"{p} is not a bbrl policy or training checkpoint (keys: {keys})")
+    trained = ckpt.get("features") or (ckpt.get("config") or {}).get("features")
+    if feature_spec is not None and trained is not None:
+        diff = {k: (v, getattr(feature_spec, k)) for k, v in trained.items()
+                if hasattr(feature_spec, k) and getattr(feature_spec, k) != v}  # fmt: skip
+        if diff:
+            raise ValueError(
+                f"{p} was trained with other features than this run's: "
+                + ", ".join(f"features.{k}={a!r} (here {b!r})" for k, (a, b) in diff.items())
+            )
     net = SuccessorFeatures(**ckpt["net_config"]).to(device)
-    net.load_state_dict(ckpt["net"])
+    try:
+        net.load_state_dict(ckpt["net"])
+    except RuntimeError as exc:
+        raise ValueError(
+            f"{p}: its weights do not fit the network it describes ({ckpt['net_config']}): {exc}"
+        ) from None
     net.eval()
     return SuccessorFeaturePolicy(net, epsilon=epsilon, return_successor=True)

@@ -42,7 +42,7 @@ from bbrl.geometry import Block, Pose
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures
-from bbrl.policy import SuccessorFeaturePolicy
+from bbrl.policy import SuccessorFeaturePolicy, save_policy
 from bbrl.progress import progress_bar
 from bbrl.replay import TransitionReplay
 from bbrl.rollout import EpisodeResult, recording_path, run_episode, summarize
@@ -177,7 +177,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 log.info("stopping after episode %d (stop_after_episode)", episode)
                 return {"stopped_after": episode, "run_dir": str(run_dir)}
 
-    summary = _finish(cfg, run_dir, env, learner.policy, tracker, time.perf_counter() - t_run)
+    summary = _finish(cfg, run_dir, env, learner.policy, tracker, time.perf_counter() - t_run, learner.net_config)
     env.close()
     return summary
 
@@ -368,8 +368,8 @@ def _log_episode(row: dict[str, float], episodes: int) -> None:
 
 
 def _finish(cfg: DictConfig, run_dir: Path, env: AssemblyEnv, policy: SuccessorFeaturePolicy, tracker: RunTracker,
-            wall_clock_s: float) -> dict[str, object]:  # fmt: skip
-    """Final greedy evaluation (recorded if asked), ``eval.json``, ``summary.json`` and ``statistics.png``."""
+            wall_clock_s: float, net_config: dict[str, Any]) -> dict[str, object]:  # fmt: skip
+    """Final greedy evaluation (recorded if asked); ``eval.json``, ``policy.pt``, ``summary.json``, the figure."""
     import json
 
     policy.epsilon = 0.0
@@ -412,6 +412,9 @@ def _finish(cfg: DictConfig, run_dir: Path, env: AssemblyEnv, policy: SuccessorF
         "wall_clock_s": round(wall_clock_s, 1),
         "seed": int(cfg.seed),
     }
+    save_policy(run_dir / "policy.pt", policy.net, net_config, dict(OmegaConf.to_container(cfg.features)),
+                {"seed": int(cfg.seed), "episodes": len(solved), "gamma": float(cfg.agent.gamma),
+                 "solved_last": solved[-1], "solved_standing_last": standing[-1]})  # fmt: skip
     tracker.finish(summary)
     log.info("final greedy evaluation: solved %d/%d; best during training %d at episode %d",
              final["solved"], len(env.tasks), best, summary["best_episode"])  # fmt: skip

@@ -2,3 +2,4 @@
 kind: benchmark
 names: null
 files: []
+transform: none     # none | mirror | shift+1 | shift-1: an exact variant of every task (bbrl/variants.py)
