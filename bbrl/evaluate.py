@@ -1,14 +1,18 @@
 """Evaluate a policy on task sets: ``python -m bbrl.evaluate policy=random|greedy|beam|checkpoint tasks=all``.
 
-Arbitrary task files: ``tasks=files tasks.files=[a.yaml,b.yaml]``; a trained policy:
-``policy=checkpoint checkpoint=outputs/.../checkpoints/last.pt``; Rerun recordings of every
-episode next to ``eval.json``: ``record=true``. Every setting is in ``conf/evaluate.yaml``;
-a progress bar counts the episodes when stderr is a terminal. Writes ``eval.json`` in the run directory::
+Arbitrary task files: ``tasks=files tasks.files=[a.yaml,b.yaml]``; exact variants of the tasks
+(generalisation): ``tasks.transform=mirror|shift+1|shift-1`` (:mod:`bbrl.variants`); a trained
+policy: ``policy=checkpoint checkpoint=outputs/reference/paper_protocol/seed0/policy.pt`` (a
+``policy.pt``, a training checkpoint or a run directory); Rerun recordings of every episode next
+to ``eval.json``: ``record=true``. Every setting is in ``conf/evaluate.yaml``; a progress bar
+counts the episodes when stderr is a terminal. Every solved episode is also replayed in the
+rigid-body engine (``stands``: its blocks, placed as executed, stand at every step). Writes
+``eval.json`` in the run directory::
 
-    {"tasks": [{"task", "solved", "n_blocks", "return", "outcome", "placements": [...]}, ...],
-     "summary": {"solved": N, "total": M, ...}}
+    {"tasks": [{"task", "solved", "stands", "n_blocks", "return", "outcome", "placements": [...]}, ...],
+     "summary": {"solved": N, "solved_standing": S, "total": M, ...}}
 
-prints a table and ends with the line ``solved N/M``.
+prints a table and ends with the line ``solved N/M, of which S stand in the engine ...``.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 
@@ -107,13 +112,31 @@ def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 bar.update()
                 bar.set_postfix_str(f"solved {sum(x.solved for x in results)}/{len(results)}")
     env.close()
-    summary = {**summarize(results), "policy": cfg.policy, "trials": int(cfg.trials)}
+    engine = instantiate(cfg.engine)
+    standing = [_stands(r, engine) for r in results]
+    for e, st in zip(entries, standing, strict=True):
+        e["stands"] = st
+    summary = {**summarize(results), "solved_standing": sum(standing), "policy": cfg.policy,
+               "trials": int(cfg.trials), "tasks_transform": str(cfg.tasks.transform)}  # fmt: skip
     out = {"tasks": entries, "summary": summary}
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     print(result_table(results))
-    print(f"solved {summary['solved']}/{summary['total']}")
+    print(f"solved {summary['solved']}/{summary['total']}, of which {summary['solved_standing']} stand in the engine "
+          "at every step (placed as executed)")  # fmt: skip
     return out
+
+
+def _stands(result: EpisodeResult, engine) -> bool:
+    """Solved, with a structure that stands in the engine at every step when placed as executed."""
+    if not result.solved:
+        return False
+    from bbrl.certify import stands
+    from bbrl.geometry import Block, Pose
+
+    blocks = [Block(str(p["shape"]), Pose(float(p["x"]), float(p["z"]), float(p["theta"])))
+              for p in result.placements]  # fmt: skip
+    return stands(blocks, engine)[0]
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

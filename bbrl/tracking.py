@@ -12,6 +12,7 @@
                                  blocks, return, outcome
       logs/                      torchrl logger output (CSV scalars, or TensorBoard events)
       checkpoints/last.pt        everything needed to resume (written atomically after every episode)
+      policy.pt                  the final network with its features, no buffer (bbrl.policy.save_policy)
       recordings/*.rrd           Rerun recordings of evaluation episodes
       eval.json                  the final greedy evaluation (bbrl.evaluate's format)
       statistics.png             solved tasks, mean return, mean blocks against episode

@@ -8,11 +8,17 @@ in :mod:`bbrl.tracking`.
 
 Every setting comes from the config (``conf/agent/sf_dqn.yaml`` holds the values and why;
 the README's learning section tabulates them): per episode one rollout on every task with
-ε-greedy exploration decaying from ``epsilon_start`` to ``epsilon_end``, then
-``n_policy_iter`` target-network updates with ``n_optim_iter`` Adam steps on batches of
-``B`` each, n-step targets, ``Ψ(S', A')`` evaluated by the online network as Algorithm 1
-prints (``agent.target_eval=target`` for the DQN variant). With ε > 0 a greedy pass after
-the update gives the solved-task curve.
+ε-greedy exploration decaying from ``epsilon_start`` to ``epsilon_end``; with
+``agent.hindsight`` every failed rollout is stored a second time, relabelled as the solution
+of the targets it reached (:mod:`bbrl.hindsight`); then ``n_policy_iter`` target-network
+updates with ``n_optim_iter`` Adam steps on batches of ``B`` each, n-step targets cut at the
+first exploratory action (:func:`bbrl.replay.windows`), ``Ψ(S', A')`` evaluated by the online
+network as Algorithm 1 prints (``agent.target_eval=target`` for the DQN variant). With ε > 0
+a greedy pass after the update gives the solved-task curve; each solution it counts is also
+placed, block by block, in the rigid-body engine (``train/solved_standing``: the count that
+stands at every step). The run ends with a greedy evaluation and ``policy.pt`` (the network
+and its features, no buffer: what ``bbrl.evaluate policy=checkpoint`` and ``bbrl.deploy``
+load).
 """
 
 from __future__ import annotations

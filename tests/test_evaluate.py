@@ -31,7 +31,10 @@ def test_greedy_evaluation_writes_eval_json_recordings_and_the_solved_line(tmp_p
         assert len(t["placements"]) == t["n_blocks"]
     s = data["summary"]
     assert s["total"] == 2 and s["solved"] == sum(t["solved"] for t in data["tasks"])
-    assert capsys.readouterr().out.rstrip().splitlines()[-1] == f"solved {s['solved']}/2"
+    last = capsys.readouterr().out.rstrip().splitlines()[-1]
+    assert last.startswith(f"solved {s['solved']}/2, of which {s['solved_standing']} stand in the engine")
+    # t01 and t10 solved greedily are a column and a wall on the floor: they stand
+    assert [t["stands"] for t in data["tasks"]] == [t["solved"] for t in data["tasks"]]
     rec = tmp_path / "recordings" / "t01_column_trial0.rrd"
     rows = entity_rows(rec)
     n_steps = data["tasks"][0]["n_blocks"]
