@@ -234,6 +234,17 @@ def physics_from(cfg: DictConfig | PhysicsConfig) -> Physics:
     )
 
 
+def physics_preset(name: str) -> Physics:
+    """The :class:`Physics` of ``conf/physics/NAME.yaml`` alone (for commands that do not compose a config)."""
+    from omegaconf import OmegaConf
+
+    path = CONF_DIR / "physics" / f"{name}.yaml"
+    if not path.exists():
+        known = sorted(p.stem for p in (CONF_DIR / "physics").glob("*.yaml"))
+        raise ValueError(f"unknown physics {name!r}: no {path} (known: {known})")
+    return physics_from(OmegaConf.load(path))
+
+
 def features_from(cfg: DictConfig | FeaturesConfig) -> FeatureSpec:
     """The :class:`~bbrl.features.FeatureSpec` of a ``features`` config."""
     return FeatureSpec(size=int(cfg.size), sigma=float(cfg.sigma), cost=float(cfg.cost),

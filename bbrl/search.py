@@ -27,7 +27,7 @@ from bbrl.assembly import Assembly, Physics
 from bbrl.geometry import Array, Block
 from bbrl.progress import progress_bar
 from bbrl.stability import MARGIN_CAP
-from bbrl.tasks import BENCHMARK_DIR, KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions, store_known_solutions
+from bbrl.tasks import KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions, store_known_solutions
 
 
 def point_polygon_distance(points: Array, polys: Array) -> Array:
@@ -236,22 +236,6 @@ def _most_robust(results: list[SearchResult], margin_gain: float = 0.05) -> Sear
     return best
 
 
-def physics_preset(name: str) -> Physics:
-    """The :class:`Physics` of ``conf/physics/NAME.yaml`` (the config's single source of its values)."""
-    import yaml
-
-    from bbrl.placements import ActionSet
-    from bbrl.stability import ContactModel
-
-    path = BENCHMARK_DIR.parents[1] / "physics" / f"{name}.yaml"
-    if not path.exists():
-        raise SystemExit(f"unknown physics {name!r}: no {path}")
-    c = yaml.safe_load(path.read_text(encoding="utf-8"))
-    return Physics(ActionSet(tuple(c["offsets"]), float(c["floor_step"])),
-                   ContactModel(mu=c["mu"], side_mu=c["side_mu"], tol=c["tol"], angle_tol_deg=c["angle_tol_deg"],
-                                inset=c["inset"], min_margin=c["min_margin"]))  # fmt: skip
-
-
 def main(argv: list[str] | None = None) -> int:
     """``python -m bbrl.search [--width W] [--tasks t01 t02 …] [--write]``: solve benchmark tasks."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -268,7 +252,12 @@ def main(argv: list[str] | None = None) -> int:
     tasks = benchmark()
     if args.tasks:
         tasks = [t for t in tasks if t.name in args.tasks or t.name.split("_")[0] in args.tasks]
-    physics = physics_preset(args.physics)
+    from bbrl.config import physics_preset
+
+    try:
+        physics = physics_preset(args.physics)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
     results = {}
     print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'expanded':>8s} {'s':>7s}")
     with progress_bar(len(tasks), "search", unit="task") as bar:

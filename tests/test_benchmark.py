@@ -6,7 +6,7 @@ import pytest
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly
 from bbrl.certify import stands
-from bbrl.search import physics_preset
+from bbrl.config import physics_preset
 from bbrl.stability import feasibility, interface_columns
 from bbrl.tasks import benchmark, load_known_solutions
 from bbrl.world import DEFAULT_SETTINGS
