@@ -282,6 +282,31 @@ def test_candidate_ends_marks_exactly_the_placements_that_finish_the_episode():
     assert td["candidate_ends"][: int(td["action_mask"].sum())].all()  # the last block of the budget
 
 
+def test_candidate_reach_counts_the_targets_not_yet_reached_that_each_placement_covers():
+    # two targets on the floor layer 1.0 apart, and a third higher up
+    task = Task("three", ((-2.0, 0.5), (-1.0, 0.5), (3.0, 4.0)))
+    env = AssemblyEnv([task])
+    td = env.reset()
+    n = int(td["action_mask"].sum())
+    points = [shapely.Point(-2.0, 0.5), shapely.Point(-1.0, 0.5)]
+    truth = [sum(shapely.Polygon(decoded(p).polygon).covers(q) for q in points) for p in td["candidate_params"][:n]]
+    assert td["candidate_reach"][:n].tolist() == truth and not td["candidate_reach"][n:].any()
+    assert set(truth) == {0, 1, 2}  # a flat trapezoid on the floor covers both points
+    # after placing a block on (-2, 0.5), only (-1, 0.5) still counts; the reward of that block included B
+    polys = [shapely.Polygon(decoded(p).polygon) for p in td["candidate_params"][:n]]
+    i = next(k for k, q in enumerate(polys) if q.covers(points[0]) and not q.covers(points[1]))
+    td["action"] = torch.tensor(i)
+    out = env.step(td)["next"]
+    img = td["candidates"][i].numpy()[None]
+    from bbrl.features import rewards
+
+    expected = float(rewards(img, td["reward_field"][0].numpy())[0]) + env.feature_spec.reach_bonus
+    assert float(out["reward"]) == pytest.approx(expected, rel=1e-5)
+    m = int(out["action_mask"].sum())
+    truth = [int(shapely.Polygon(decoded(p).polygon).covers(points[1])) for p in out["candidate_params"][:m]]
+    assert out["candidate_reach"][:m].tolist() == truth
+
+
 class _LeftOnly(SimBackend):
     """A backend that can reach only the left half of the space (x < 0)."""
 
