@@ -133,7 +133,9 @@ class SuccessorFeatureLoss(LossModule):
                 "loss_sf": loss,
                 **out,
                 "td_error": (psi.detach() - target).pow(2).mean(),
-                "psi_mass": psi.detach().flatten(1).sum(1).mean(),
+                # pixel mass of each channel of Ψ: future occupancy, and future reach (a block area per target)
+                "psi_mass": psi.detach()[:, 0].flatten(1).sum(1).mean(),
+                "reach_mass": psi.detach()[:, 1].flatten(1).sum(1).mean(),
             },
             batch_size=[],
         )

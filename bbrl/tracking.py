@@ -127,7 +127,7 @@ class RunTracker:
 
     def _write_tables(self) -> None:
         if self.metrics:
-            fields = list(self.metrics[0])
+            fields = list(dict.fromkeys(k for row in self.metrics for k in row))  # every key, first-seen order
             with open(self.run_dir / "metrics.csv", "w", newline="", encoding="utf-8") as f:
                 w = csv.DictWriter(f, fieldnames=fields)
                 w.writeheader()

@@ -98,6 +98,8 @@ class Learner:
     grad_steps: int = 0
     hindsight_episodes: int = 0  # relabelled episodes stored (agent.hindsight)
     last_checkpoint_s: float = 0.0  # seconds the last checkpoint took to write
+    #: the loss module's diagnostics of the last update, per Adam step (logged as loss/*)
+    diagnostics: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
 
 
 def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, device: torch.device) -> Learner:
@@ -216,6 +218,8 @@ def _update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.T
     """``n_policy_iter`` × (``n_optim_iter`` Adam steps, then θ̄ ← θ). Returns the losses and the A' recomputed."""
     replay, batch_size, chunk = learner.replay, int(a.batch_size), int(a.candidate_chunk)
     losses: list[float] = []
+    diagnostics = learner.diagnostics
+    diagnostics.clear()
     n_recomputed = 0
 
     def refresh(batch) -> None:  # A' by the current target network, for samples whose cache is stale
@@ -245,6 +249,11 @@ def _update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.T
                 learner.optimizer.step()
             learner.grad_steps += 1
             losses.append(float(out["loss_sf"].detach()))
+            diagnostics["td_error"].append(float(out["td_error"]))
+            diagnostics["psi_mass"].append(float(out["psi_mass"]))
+            diagnostics["reach_mass"].append(float(out["reach_mass"]))
+            if "loss_q" in out.keys():
+                diagnostics["loss_q"].append(float(out["loss_q"].detach()))
         learner.target_updater.step()  # θ̄ ← θ
         learner.target_version += 1
     return losses, n_recomputed
@@ -327,6 +336,7 @@ def _metrics_row(episode: int, s: dict[str, Any], n_tasks: int, learner: Learner
         "train/mean_blocks": s["mean_blocks"],
         "train/epsilon": learner.policy.epsilon,
         "loss/sf": float(np.mean(losses)) if losses else math.nan,
+        **{f"loss/{k}": float(np.mean(v)) for k, v in sorted(learner.diagnostics.items()) if v},
         "perf/episode_s": round(t["episode"], 3),
         "perf/rollout_s": round(t["rollout"], 3),
         "perf/inference_s": round(t["inference"], 3),
