@@ -113,7 +113,7 @@ def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 bar.set_postfix_str(f"solved {sum(x.solved for x in results)}/{len(results)}")
     env.close()
     engine = instantiate(cfg.engine)
-    standing = [_stands(r, engine) for r in results]
+    standing = [r.stands(engine) for r in results]
     for e, st in zip(entries, standing, strict=True):
         e["stands"] = st
     summary = {**summarize(results), "solved_standing": sum(standing), "policy": cfg.policy,
@@ -125,18 +125,6 @@ def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     print(f"solved {summary['solved']}/{summary['total']}, of which {summary['solved_standing']} stand in the engine "
           "at every step (placed as executed)")  # fmt: skip
     return out
-
-
-def _stands(result: EpisodeResult, engine) -> bool:
-    """Solved, with a structure that stands in the engine at every step when placed as executed."""
-    if not result.solved:
-        return False
-    from bbrl.certify import stands
-    from bbrl.geometry import Block, Pose
-
-    blocks = [Block(str(p["shape"]), Pose(float(p["x"]), float(p["z"]), float(p["theta"])))
-              for p in result.placements]  # fmt: skip
-    return stands(blocks, engine)[0]
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")

@@ -20,10 +20,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 from bbrl.env import OUTCOMES, AssemblyEnv, blocks_from_params
-from bbrl.geometry import Block
+from bbrl.geometry import Block, Pose
 
 if TYPE_CHECKING:
     from bbrl.recording import EpisodeRecorder
+    from bbrl.world import EngineSettings
 
 
 @dataclass
@@ -72,6 +73,18 @@ class EpisodeResult:
     @property
     def placements(self) -> list[dict[str, float | str]]:
         return [s.executed or s.commanded for s in self.steps]
+
+    @property
+    def blocks(self) -> tuple[Block, ...]:
+        """The placed blocks in order (as executed; as commanded where nothing was executed)."""
+        return tuple(Block(str(p["shape"]), Pose(float(p["x"]), float(p["z"]), float(p["theta"])))
+                     for p in self.placements)  # fmt: skip
+
+    def stands(self, engine: EngineSettings) -> bool:
+        """Solved, with a structure that stands in the engine at every step when its blocks are placed exactly."""
+        from bbrl.certify import stands
+
+        return self.solved and stands(self.blocks, engine)[0]
 
     def as_dict(self) -> dict[str, object]:
         return {

@@ -42,9 +42,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.objectives import HardUpdate
 
 from bbrl import config, features
-from bbrl.certify import stands
 from bbrl.env import AssemblyEnv
-from bbrl.geometry import Block, Pose
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures
@@ -53,7 +51,6 @@ from bbrl.progress import progress_bar
 from bbrl.replay import TransitionReplay
 from bbrl.rollout import EpisodeResult, recording_path, run_episode, summarize
 from bbrl.tracking import RunTracker, atomic_torch_save
-from bbrl.world import EngineSettings
 
 log = logging.getLogger(__name__)
 config.register()
@@ -164,8 +161,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 policy.epsilon = eps
 
             with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
-                standing = [_stands(r, engine) for r in results]
-                standing_explored = [_stands(r, engine) for r in explored]
+                standing = [r.stands(engine) for r in results]
+                standing_explored = [r.stands(engine) for r in explored]
             s = summarize(results)
             s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
@@ -354,15 +351,6 @@ def _metrics_row(episode: int, s: dict[str, Any], n_tasks: int, learner: Learner
         "buffer/hindsight_episodes": learner.hindsight_episodes,
         "optim/grad_steps": learner.grad_steps,
     }
-
-
-def _stands(result: EpisodeResult, engine: EngineSettings) -> bool:
-    """Solved, with a structure that stands in the engine at every step when its blocks are placed exactly."""
-    if not result.solved:
-        return False
-    blocks = [Block(str(p["shape"]), Pose(float(p["x"]), float(p["z"]), float(p["theta"])))
-              for p in result.placements]  # fmt: skip
-    return stands(blocks, engine)[0]
 
 
 def _records(episode: int, results: list[EpisodeResult], standing: list[bool], kind: str) -> list[dict[str, object]]:
