@@ -362,3 +362,14 @@ def test_every_policy_setting_reaches_the_policy_it_builds(name):
     assert [int(random(td)["action"]) for _ in range(10)] == [int(same_seed(td)["action"]) for _ in range(10)]
     cfg.policy = "greedy"
     assert isinstance(policy_from(cfg, tasks, physics), GreedyPolicy)
+
+
+def test_a_shipped_trained_policy_drives_the_closed_loop_without_training(tmp_path):
+    shipped = CONF_DIR.parent / "outputs" / "reference" / "paper_protocol" / "seed0" / "policy.pt"
+    cfg = cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]", "record=false",
+                  "frames=false")  # fmt: skip
+    summary = deploy(cfg, tmp_path)
+    lines = read_steps(tmp_path)
+    assert lines and all(line["task"] == "t01_column" for line in lines)
+    assert summary["tasks"]["t01_column"]["trials"] == 1
+    assert lines[-1]["outcome"] in ("solved", "collapse", "max_blocks", "dead_end")
