@@ -91,12 +91,12 @@ class ObjectiveRow:
         }
 
 
-def step_rewards(assembly: Assembly, polygons: np.ndarray, field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rewards of placing each polygon ``(k, 4, 2)`` on ``assembly``, and the targets each newly reaches."""
+def step_rewards(assembly: Assembly, polygons: np.ndarray, field: np.ndarray,
+                 spec: FeatureSpec) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Rewards of placing each polygon ``(k, 4, 2)`` on ``assembly`` (``field`` = w(T)), and targets newly reached."""
     missing = assembly.task.target_array[~assembly.reached()]
     reach = geo.contains_points(polygons, missing).sum(1) if len(missing) else np.zeros(len(polygons), np.int64)
-    spec_size = field.shape[-1]
-    images = features.rasterize(polygons, FeatureSpec(size=spec_size))
+    images = features.rasterize(polygons, spec)
     return features.rewards(images, field, reach).astype(np.float64), reach
 
 
@@ -105,7 +105,7 @@ def trajectory_return(task: Task, blocks: list[Block] | tuple[Block, ...], spec:
     field = features.reward_field(task, spec)
     a, ret = Assembly(task), 0.0
     for k, b in enumerate(blocks):
-        r, _ = step_rewards(a, b.polygon[None], field)
+        r, _ = step_rewards(a, b.polygon[None], field, spec)
         ret += gamma**k * float(r[0])
         a = a.add(b)
     return ret
@@ -141,7 +141,7 @@ def search(task: Task, physics: Physics, spec: FeatureSpec, gamma: float, width:
                 offer("fail", Trajectory(a.blocks, ret, DEAD_END))
                 continue
             cands = fs.candidates
-            r, reach = step_rewards(a, cands.polygon, field)
+            r, reach = step_rewards(a, cands.polygon, field, spec)
             n_missing = int((~a.reached()).sum())
             for i in range(len(cands)):
                 child = a.add(cands.placement(i).block)
