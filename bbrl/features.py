@@ -1,4 +1,4 @@
-"""Image features of paper §4.2: φ(A), ψ(S) = Σ φ(A_i), ξ(T), ρ(T), and the reward r = ⟨φ(A), ρ(T)⟩.
+"""Image features of paper §4.2 — φ(A), ψ(S) = Σ φ(A_i), ξ(T), ρ(T) — and the reward r = ⟨φ(S, A), w(T)⟩.
 
 All images are ``d × d`` (default ``d = 64``) over the construction space, pixel pitch
 ``10 / d`` block units. Row 0 is the top of the space (``z = 10``), column 0 its left

@@ -27,7 +27,7 @@ the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
 ``reward_field`` w(T) when ``q_weight > 0``.
 
-``loss_q`` is not in the paper. Only ``Q = ⟨Ψ, ρ⟩`` decides, and the image loss spreads the
+``loss_q`` is not in the paper (off by default). Only ``Q = ⟨Ψ, w⟩`` decides, and the image loss spreads the
 same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor
 features of 794 benchmark states (8-16-32 U-Net, 1000 Adam steps) left a held-out mean
 |Q error| of 0.53 with the image loss alone and 0.43 with ``q_weight = 0.01``.

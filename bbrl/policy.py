@@ -65,7 +65,7 @@ def q_values(psi: torch.Tensor, reward_field: torch.Tensor) -> torch.Tensor:
 
 
 class SuccessorFeaturePolicy(TensorDictModuleBase):
-    """Greedy (optionally ε-greedy) policy on ``Q = ⟨Ψθ, ρ⟩`` over the feasible candidates."""
+    """Greedy (optionally ε-greedy) policy on ``Q = ⟨Ψθ, w⟩`` over the feasible candidates."""
 
     in_keys = ["state", "task", "reward_field", "candidates", "action_mask", "candidate_ends", "candidate_reach"]
     out_keys = ["action", "greedy_action", "action_value", "chosen_action_value"]

@@ -185,7 +185,7 @@ def beam_search(
 
 
 def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | None = None) -> SearchResult:
-    """Greedy rollout on the shaped reward: always the placement with the largest ``⟨φ(A), ρ(T)⟩``."""
+    """Greedy rollout on the reward: always the placement with the largest ``⟨φ(S, A), w(T)⟩`` (field cost + reach)."""
     from bbrl import features
 
     t0 = time.perf_counter()
@@ -198,7 +198,9 @@ def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | No
         expanded += 1
         if len(c) == 0:
             break
-        r = features.rewards(features.rasterize(c.polygon, spec), field)
+        missing = task.target_array[~state.reached()]
+        reach = geo.contains_points(c.polygon, missing).sum(1) if len(missing) else np.zeros(len(c))
+        r = features.rewards(features.rasterize(c.polygon, spec), field, reach)
         state = state.add(c.placement(int(np.argmax(r))).block)
     solved = state.solved(physics.contact.tol)
     margin = _PathMargins(task, physics)(state.blocks, 0 if start is None else len(start)) if solved else 0.0
