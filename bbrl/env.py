@@ -290,7 +290,8 @@ class AssemblyEnv(EnvBase):
     def _update_feasible(self) -> None:
         t0 = time.perf_counter()
         fs = self.assembly.feasible(self.physics)
-        if len(fs):
+        # the hot path: decode the candidates into blocks only for a backend that can refuse some
+        if len(fs) and type(self.backend).admissible is not Backend.admissible:
             cands = fs.candidates
             keep = self.backend.admissible(
                 self.assembly.task, self.assembly.blocks, tuple(cands.placement(i).block for i in range(len(cands)))
