@@ -17,7 +17,7 @@ from ``agent.epsilon_start``, ``agent.epsilon_end`` and ``agent.epsilon_decay_ep
 Outputs: ``action`` (the chosen index), ``greedy_action`` (the argmax, also when ε picked
 another), ``action_value`` (``(K,)``, ``finfo.min`` at masked slots — log
 ``chosen_action_value``, never a mean of ``action_value``), ``chosen_action_value``, and
-with ``return_successor`` the chosen candidate's Ψ image ``successor`` (for recordings).
+with ``return_successor`` the chosen candidate's Ψ ``successor``, ``(2, d, d)``: occupancy and reach (for recordings).
 """
 
 from __future__ import annotations
