@@ -104,6 +104,7 @@ class AgentConfig:
     epsilon_end: float = MISSING
     epsilon_decay_episodes: int = MISSING
     hindsight: bool = MISSING
+    return_bound: bool = MISSING
     bf16: bool = MISSING
     grad_clip: float = MISSING
     candidate_chunk: int = MISSING

@@ -10,6 +10,15 @@ For a transition ``(S, A, S', T)`` (φ, Ψ and w with the two channels of :mod:`
     L(θ) = mean over the batch, the channels and the image of (Y - Ψθ(S, A, T))²
          (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), w(T)⟩², ``loss_q``, optional)
 
+With ``return_bound`` (not in the paper) each transition also carries ``return_image`` ``G``, the
+successor features its own episode achieved from ``(S, A)`` to the end
+(:func:`bbrl.replay.compact`): in a deterministic world ``Q*(S, A) ≥ ⟨G, w⟩``, so where
+``⟨Y, w⟩ < ⟨G, w⟩`` the target is ``G`` (the lower bound of optimality tightening and
+self-imitation learning, in successor-feature form). A solution found once by exploration, or
+a relabelled episode (:mod:`bbrl.hindsight`), then holds its value along the whole chain at
+once instead of waiting for it to be bootstrapped back one target period at a time. ``raised``
+is the fraction of the batch whose target was raised.
+
 ``Ψ_eval`` is the online network (``target_eval="online"``: Algorithm 1 as printed, the
 default) or the target network (``"target"``: the usual DQN choice). ``S'`` is terminal
 when the episode ended there (all targets reached, no feasible placement, a collapse, or
@@ -25,7 +34,7 @@ Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`
 ``action_ends``/``next_action_ends``: whether A (A') surely ends the episode, which zeroes
 the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach``/
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
-``reward_field`` w(T) when ``q_weight > 0``.
+``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound``, ``return_image`` with ``return_bound``.
 
 ``loss_q`` is not in the paper (off by default). Only ``Q = ⟨Ψ, w⟩`` decides, and the image loss spreads the
 same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor
@@ -74,6 +83,7 @@ class SuccessorFeatureLoss(LossModule):
         reward_field: str = "reward_field"
         target_image: str = "target_image"
         discount: str = "discount"
+        return_image: str = "return_image"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -82,10 +92,16 @@ class SuccessorFeatureLoss(LossModule):
     target_value_network_params: TensorDictParams
 
     def __init__(
-        self, net: SuccessorFeatures, gamma: float = 0.9, target_eval: str = "online", q_weight: float = 0.0
+        self,
+        net: SuccessorFeatures,
+        gamma: float = 0.9,
+        target_eval: str = "online",
+        q_weight: float = 0.0,
+        return_bound: bool = False,
     ) -> None:
         super().__init__()
         self.q_weight = float(q_weight)
+        self.return_bound = bool(return_bound)
         if target_eval not in ("online", "target"):
             raise ValueError(f"target_eval must be 'online' or 'target', got {target_eval!r}")
         if not 0.0 <= gamma <= 1.0:
@@ -122,8 +138,16 @@ class SuccessorFeatureLoss(LossModule):
             discount = tensordict.get(k.discount, None)
             discount = self.gamma if discount is None else discount.reshape(-1, 1, 1, 1)
             target = head + discount * live * psi_next
+            out = {}
+            if self.return_bound:
+                # The episode's own successor features from (S, A) to its end were achieved, so
+                # Q*(S, A) >= <G, w>: where the bootstrapped target is worth less, regress onto G.
+                returns = tensordict.get(k.return_image).float()
+                field = tensordict.get(k.reward_field)
+                raised = (returns * field).flatten(1).sum(1) > (target * field).flatten(1).sum(1)
+                target = torch.where(raised[:, None, None, None], returns, target)
+                out["raised"] = raised.float().mean()
         loss = torch.nn.functional.mse_loss(psi, target)
-        out = {}
         if self.q_weight > 0:
             # The decision only needs Q = <Ψ, ρ>: also penalise the error of that projection.
             field = tensordict.get(k.reward_field)

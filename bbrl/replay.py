@@ -18,9 +18,10 @@ action_reach        int8 ()                  1
 next_n              int64 ()                 8
 task_index          int64 ()                 8
 terminal, reward    bool (), float32 ()      5
+return_image        float16 (2, d, d)        16384  (only with ``returns``)
 ==================  =======================  ==========
 
-(``d = 64``, ``K = k_max = 160``: 31.6 kB a transition.) ``target_image`` and ``discount``
+(``d = 64``, ``K = k_max = 160``: 31.6 kB a transition, 48 kB with ``return_image``.) ``target_image`` and ``discount``
 hold the n-step part of the target (``φ(S, A)`` and ``γ`` for the one-step target), both
 channels of φ (:mod:`bbrl.features`). The next state's candidate set is
 kept as placement parameters and rasterised only when ``A'`` must be recomputed, instead of
@@ -77,6 +78,7 @@ def compact(
     gamma: float = 0.9,
     dead_end_future: torch.Tensor | None = None,
     on_policy: bool = True,
+    returns: bool = False,
 ) -> tuple[TensorDict, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stored form of one episode's env transitions, and ``φ(A')`` (its ``ends``, ``reach``) of the greedy choices.
 
@@ -97,6 +99,12 @@ def compact(
     short is charged. Every transition whose window reaches the end gets
     ``γ^m · dead_end_future`` added to its target (see :meth:`TransitionReplay.dead_end_future`).
     Without it a dead end, like a solved task, ends the costs, and a policy learns to trap itself.
+
+    ``returns=True`` also stores ``return_image``, the episode's own discounted successor features
+    from ``t`` to its end, ``Σ_{k ≥ 0} γ^k φ(S_{t+k}, A_{t+k})`` (with the dead-end charge when
+    given): the successor features of a trajectory that was actually built from ``(S_t, A_t)``,
+    whose value ``⟨·, w⟩`` bounds ``Q*(S_t, A_t)`` from below in a deterministic world
+    (:class:`bbrl.loss.SuccessorFeatureLoss`, ``return_bound``).
     """
     n = len(transitions)
     td = torch.stack(transitions)
@@ -114,10 +122,22 @@ def compact(
     for t in range(n):
         for k in range(int(m[t])):
             weights[t, t + k] = gamma**k
-    target = torch.einsum("ts,scij->tcij", weights, action_features(acts, reach))
-    if dead_end_future is not None and "outcome" in td["next"].keys() and int(td["next", "outcome"][-1]) == DEAD_END:
+    phi = action_features(acts, reach)
+    target = torch.einsum("ts,scij->tcij", weights, phi)
+    dead_end = (
+        dead_end_future is not None and "outcome" in td["next"].keys() and int(td["next", "outcome"][-1]) == DEAD_END
+    )
+    if dead_end:
         reaches_end = last == n - 1
         target[reaches_end, 0] += (gamma ** m[reaches_end].float())[:, None, None] * dead_end_future
+    extra = {}
+    if returns:
+        to_end = rows[None, :] - rows[:, None]  # s - t
+        tail = torch.where(to_end >= 0, float(gamma) ** to_end.clamp(min=0).float(), torch.zeros(()))
+        ret = torch.einsum("ts,scij->tcij", tail, phi)
+        if dead_end:
+            ret[:, 0] += (float(gamma) ** (n - rows).float())[:, None, None] * dead_end_future
+        extra["return_image"] = ret.to(torch.float16)
     out = TensorDict(
         {
             "state": td["state"].round().clamp(0, 255).to(torch.uint8),
@@ -134,6 +154,7 @@ def compact(
             "task_index": td["task_index"].reshape(n),
             "terminal": td["next", "done"][last].reshape(n),
             "reward": td["next", "reward"].reshape(n),
+            **extra,
         },
         batch_size=[n],
     )
@@ -170,8 +191,9 @@ class TransitionReplay:
 
     def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0, n_step: int = 1,
                  gamma: float = 0.9, dead_end_cost: bool = False, task_images: torch.Tensor | None = None,
-                 reward_fields: torch.Tensor | None = None) -> None:  # fmt: skip
+                 reward_fields: torch.Tensor | None = None, returns: bool = False) -> None:  # fmt: skip
         self.capacity = int(capacity)
+        self.returns = bool(returns)  # store each transition's episode return image (compact's ``returns``)
         self.dead_end_cost = bool(dead_end_cost)
         self.n_step = int(n_step)
         self.gamma = float(gamma)
@@ -242,7 +264,7 @@ class TransitionReplay:
         if self.dead_end_cost and max_blocks is not None:
             future = self.dead_end_future(int(max_blocks) - int(transitions[-1]["next", "n_blocks"]))
         data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future,
-                                                               on_policy=on_policy)  # fmt: skip
+                                                               on_policy=on_policy, returns=self.returns)  # fmt: skip
         idx = self.buffer.extend(data)
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends
@@ -314,6 +336,7 @@ class TransitionReplay:
                 "next_action_reach": self.next_action_reach[index],
                 "terminal": batch["terminal"],
                 **({"reward_field": reward_fields[batch["task_index"]]} if reward_fields is not None else {}),
+                **({"return_image": batch["return_image"].float()} if "return_image" in batch.keys() else {}),
             },
             batch_size=batch.batch_size,
         )

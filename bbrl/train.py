@@ -104,12 +104,13 @@ def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, devi
     net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
     net = SuccessorFeatures(**net_config).to(device)
     loss = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),
-                                q_weight=float(a.q_loss_weight))  # fmt: skip
+                                q_weight=float(a.q_loss_weight), return_bound=bool(a.return_bound))  # fmt: skip
     target_updater = HardUpdate(loss, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
     replay = TransitionReplay(capacity, int(a.batch_size), env.feature_spec, seed=seed, n_step=int(a.n_step),
                               gamma=float(a.gamma), dead_end_cost=bool(a.dead_end_cost),
-                              task_images=env.task_images, reward_fields=env.reward_fields)  # fmt: skip
+                              task_images=env.task_images, reward_fields=env.reward_fields,
+                              returns=bool(a.return_bound))  # fmt: skip
     policy = SuccessorFeaturePolicy(net, epsilon=float(a.epsilon_start), seed=seed, chunk=int(a.candidate_chunk))
     return Learner(net, net_config, loss, target_updater, optimizer, replay, policy)
 
@@ -249,6 +250,8 @@ def _update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.T
             diagnostics["td_error"].append(float(out["td_error"]))
             diagnostics["psi_mass"].append(float(out["psi_mass"]))
             diagnostics["reach_mass"].append(float(out["reach_mass"]))
+            if "raised" in out.keys():
+                diagnostics["raised"].append(float(out["raised"]))
             if "loss_q" in out.keys():
                 diagnostics["loss_q"].append(float(out["loss_q"].detach()))
         learner.target_updater.step()  # θ̄ ← θ

@@ -267,3 +267,45 @@ def test_the_reach_channel_of_the_target_counts_each_reached_target_once_per_blo
     assert data["target_image"][0, 1].float().sum() == pytest.approx(0.5 * a, rel=1e-3)
     assert data["target_image"][1, 1].float().sum() == pytest.approx(a, rel=1e-3)
     assert data["action_reach"].tolist() == [0, 1]
+
+
+def test_the_return_image_is_the_episodes_own_discounted_successor_features_to_its_end():
+    from bbrl.replay import compact
+
+    g, d = 0.5, 8
+    data, _, _, _ = compact(fake_episode(3, d=d), n_step=1, gamma=g, returns=True)
+    ret = data["return_image"][:, 0].float()  # step s lights pixel (0, s); by hand:
+    assert ret[0, 0, :3].tolist() == [1.0, g, g * g] and ret[0].sum() == 1 + g + g * g
+    assert ret[1, 0, :3].tolist() == [0.0, 1.0, g] and ret[2, 0, :3].tolist() == [0.0, 0.0, 1.0]
+    assert not data["return_image"][:, 1].any()  # nothing reached
+    assert "return_image" not in compact(fake_episode(3, d=d), n_step=1, gamma=g)[0].keys()
+    # a dead end charged its unused budget: the charge is discounted by the steps to the end
+    future = torch.full((d, d), 0.25)
+    charged, _, _, _ = compact(_dead_end(fake_episode(3, d=d), None), n_step=1, gamma=g, dead_end_future=future,
+                               returns=True)  # fmt: skip
+    extra = charged["return_image"][:, 0].float() - data["return_image"][:, 0].float()
+    for t in range(3):
+        assert torch.allclose(extra[t], g ** (3 - t) * future, atol=1e-3)
+
+
+def test_the_return_bound_raises_a_target_only_where_the_achieved_return_is_worth_more():
+    gamma = 0.9
+    b = batch([False, False])  # A lights (0, k), A' lights (1, k); Ψ = φ(A), so Y = φ(A) + 0.9 φ(A')
+    field = torch.zeros(2, 2, 4, 4)
+    field[:, 0, 3, 3] = 1.0  # only pixel (3, 3) counts
+    field[:, 0, 1, :] = -1.0  # A' costs: <Y, w> = -0.9 for both samples
+    returns = torch.zeros(2, 2, 4, 4)
+    returns[0, 0, 3, 3] = 1.0  # worth +1 > -0.9: raised
+    returns[1, 0, 1, :] = 1.0  # worth -4 < -0.9: kept
+    b["reward_field"], b["return_image"] = field, returns
+    plain = SuccessorFeatureLoss(ScaledAction(1.0), gamma=gamma)
+    bound = SuccessorFeatureLoss(ScaledAction(1.0), gamma=gamma, return_bound=True)
+    out = bound(b)
+    assert float(out["raised"]) == pytest.approx(0.5)
+    # sample 0 regresses onto G: errors 1 at (0, 0) and 1 at (3, 3); sample 1 onto Y: 0.9 at (1, 1)
+    expected = ((1 + 1) + gamma**2) / (2 * 32)
+    assert float(out["loss_sf"]) == pytest.approx(expected)
+    assert float(plain(b)["loss_sf"]) == pytest.approx(2 * gamma**2 / (2 * 32))
+    # a terminal transition's target is φ(A) alone; a bound worth more than that still raises it
+    b["terminal"] = torch.tensor([True, True])
+    assert float(bound(b)["raised"]) == pytest.approx(0.5)
