@@ -482,3 +482,44 @@ def test_cone_certificates_never_contradict_nnls():
                 assert not truth
         decided += int((verdict != cone.UNKNOWN).sum())
     assert decided > 0.9 * 1600
+
+
+def test_pivoted_margins_equal_cvxpys_on_many_stacks_and_mus():
+    # the certified simplex pivots (bbrl.stability.vertex) against the independent cvxpy LP, where they decide
+    checked = 0
+    for k, polys in enumerate(random_stacks(40, seed=11)):
+        mu = (0.3, 0.8)[k % 2]
+        r = stability.check(polys, ContactModel(mu=mu))
+        if not r.stable:
+            continue
+        for direction, ours in ((1.0, r.margin_right), (-1.0, r.margin_left)):
+            assert ours == pytest.approx(reference.margin(polys, mu=mu, direction=direction), abs=1e-6)
+        checked += 1
+    assert checked >= 10
+
+
+def test_margins_fall_back_to_clarabel_where_the_pivots_cannot_certify(monkeypatch):
+    # a 1 x 2 block on the floor: margin min(w / h, mu) = 0.5 each way, by the pivots and by clarabel alone
+    system = stability.equilibrium_matrices(np.stack([rect(0, 0, 1, 2)]), ContactModel())
+    assert stability.margins(system) == (stability.LP_SOLVED, 0.5, 0.5)  # exact: a vertex, not an interior point
+    monkeypatch.setattr(solver_module, "vertex_margins", lambda *args: None)
+    outcome, right, left = stability.margins(system)
+    assert outcome == stability.LP_SOLVED and right == pytest.approx(0.5, abs=1e-7) and left == pytest.approx(0.5)
+
+
+def test_pivots_start_from_a_degenerate_nnls_point_and_from_one_given():
+    # a centred square's weight is carried by two of its four rays (support 2 of 3 rows): the basis is completed.
+    # Two squares, the top one 0.49 right: to the right the top block tips about x = 0.5, lambda = 0.01 / 0.5;
+    # to the left the pair tips about (-0.5, 0): their centroid (0.245, 1) gives lambda = 0.745 (< mu, < 1.0 of
+    # the top block alone)
+    from bbrl.stability import vertex
+
+    square = stability.equilibrium_matrices(np.stack([sq(0, 0.5)]), ContactModel(mu=0.8))
+    x0 = np.zeros(4)
+    x0[[0, 3]] = 0.5  # (p0, n + mu t) and (p1, n - mu t): equal halves, no net moment or side force
+    assert np.allclose(square.A @ x0, square.w)
+    assert vertex.vertex_margins(square.A, square.h, square.w, x0, 100.0) == pytest.approx((0.8, 0.8), abs=1e-12)
+    pair = stability.equilibrium_matrices(np.stack([sq(0, 0.5), sq(0.49, 1.5)]), ContactModel())
+    _, _, x = solver_module.feasible_point(pair.A, pair.w)
+    right, left = vertex.vertex_margins(pair.A, pair.h, pair.w, x, 100.0)
+    assert right == pytest.approx(0.02, abs=1e-12) and left == pytest.approx(0.745, abs=1e-12)

@@ -18,6 +18,7 @@ except ImportError:  # pragma: no cover - another scipy layout: the public funct
 
 from bbrl.geometry import Array
 from bbrl.stability.equilibrium import EquilibriumSystem
+from bbrl.stability.vertex import vertex_margins
 
 #: Relative equilibrium residual (of ``||w||``) under which an assembly counts as stable.
 RTOL = 1e-6
@@ -112,14 +113,20 @@ def robust_feasibility(A: Array, w: Array, h: Array, min_margin: float) -> tuple
     convex set); when it holds 0, testing its two ends decides ``margin >= min_margin``
     exactly, with two more NNLS tests instead of the margin LP.
     """
-    status, res = feasibility(A, w)
+    status, res, _ = _robust_point(A, w, h, min_margin)
+    return status, res
+
+
+def _robust_point(A: Array, w: Array, h: Array, min_margin: float) -> tuple[str, float, Array | None]:
+    """:func:`robust_feasibility`, with the certificate ``alpha >= 0`` of ``A alpha = w`` when stable."""
+    status, res, x = feasible_point(A, w)
     if status != STABLE or min_margin <= 0:
-        return status, res
+        return status, res, x
     for sign in (1.0, -1.0):
         status, _ = feasibility(A, w + sign * min_margin * h)
         if status != STABLE:
-            return status, res
-    return STABLE, res
+            return status, res, None
+    return STABLE, res, x
 
 
 def _settings() -> clarabel.DefaultSettings:
@@ -209,16 +216,31 @@ def _zero_objective(nv: int) -> sp.csc_matrix:
     return sp.csc_matrix((np.zeros(0), np.zeros(0, np.int32), np.zeros(nv + 1, np.int32)), shape=(nv, nv))
 
 
-def margins(system: EquilibriumSystem) -> tuple[str, float, float]:
-    """Solve the margin LP: ``(LP outcome, lambda_right, lambda_left)`` in one clarabel call.
+def margins(system: EquilibriumSystem, x0: Array | None = None) -> tuple[str, float, float]:
+    """Solve the margin LP: ``(LP outcome, lambda_right, lambda_left)``.
 
-    Both directions form one block-diagonal LP (maximise ``lambda_right + lambda_left``);
-    they are independent, so its optimum is the pair of individual optima.
+    From a feasible ``x0 >= 0`` with ``A x0 = w`` (the NNLS certificate of the stability test; found
+    here when not given), a few simplex pivots give both optima exactly, with a primal and a dual
+    certificate (:mod:`.vertex`). Where they cannot, one clarabel call solves both directions as one
+    block-diagonal LP (maximise ``lambda_right + lambda_left``); they are independent, so its optimum
+    is the pair of individual optima.
     """
     A, w, h = system.A, system.w, system.h
     m, n = A.shape
     if n == 0:
         return LP_INFEASIBLE, 0.0, 0.0
+    if x0 is None:
+        _, _, x0 = feasible_point(A, w)
+    if x0 is not None:
+        exact = vertex_margins(A, h, w, x0, MARGIN_CAP)
+        if exact is not None:
+            return LP_SOLVED, exact[0], exact[1]
+    return _clarabel_margins(A, w, h)
+
+
+def _clarabel_margins(A: Array, w: Array, h: Array) -> tuple[str, float, float]:
+    """:func:`margins` by one clarabel call."""
+    m, n = A.shape
     nv = 2 * (n + 1)
     lam = [n, 2 * n + 1]
     Ac = _margin_constraints(A, h)
@@ -248,10 +270,10 @@ def solve(system: EquilibriumSystem, margin: bool = True, min_margin: float = 0.
         return StabilityResult(True, MARGIN_CAP if margin else 0.0, STABLE, 0.0, 0)
     if system.unsupported:
         return StabilityResult(False, 0.0, UNSTABLE, 1.0, n_if)
-    status, res = robust_feasibility(system.A, system.w, system.h, min_margin)
+    status, res, x = _robust_point(system.A, system.w, system.h, min_margin)
     if status != STABLE or not margin:
         return StabilityResult(status == STABLE, 0.0, status, res, n_if)
-    outcome, right, left = margins(system)
+    outcome, right, left = margins(system, x)
     if outcome != LP_SOLVED:
         # Feasible at lambda = 0 but the LP disagrees: numerical trouble, not stable.
         return StabilityResult(False, 0.0, SOLVER_FAILURE, res, n_if)
