@@ -22,8 +22,10 @@ With ``h`` holding each block's weight in its horizontal-force row::
     lambda_right = max { lambda : A alpha + lambda h = w, alpha >= 0 }
     lambda_left  = max { lambda : A alpha - lambda h = w, alpha >= 0 }
 
-and ``margin = min(lambda_right, lambda_left)``, solved as one linear program by clarabel
-called directly on the assembled matrices. One ``w x h`` block on the floor has
+and ``margin = min(lambda_right, lambda_left)``, solved exactly by a few simplex pivots from
+the NNLS solution of the stability test (a vertex at ``lambda = 0``), each optimum proved by a
+primal and a dual certificate (:mod:`.vertex`); where they cannot prove it, as one linear
+program by clarabel called directly on the assembled matrices. One ``w x h`` block on the floor has
 ``margin = min(w / h, mu)``; ``margin ≈ 0`` is marginally stable; an unstable assembly
 reports ``margin = 0``; the empty assembly reports the cap ``MARGIN_CAP``.
 
@@ -35,10 +37,10 @@ faces. :class:`ContactModel`'s field defaults are the paper's RBE (no margin, no
 ``side_mu = mu``); the config's default (``physics=robust``) is stricter.
 
 Layout (compas_cra's setup-vs-solve split): :mod:`.equilibrium` builds the matrices,
-:mod:`.solver` decides them, :mod:`.check` validates user input, :mod:`.context` checks many
-candidate blocks against one assembly (the feasible-set hot path; :mod:`.cone` decides the
-candidates' small 3-row problems in batch by certificates), ``python -m
-bbrl.stability FILE.json`` is the CLI. A solver failure never raises: it is the status
+:mod:`.solver` decides them (:mod:`.vertex`: the margin's pivots), :mod:`.check` validates user
+input, :mod:`.context` checks many candidate blocks against one assembly (the feasible-set hot
+path; :mod:`.cone` decides the candidates' small 3-row problems in batch by certificates),
+``python -m bbrl.stability FILE.json`` is the CLI. A solver failure never raises: it is the status
 ``"solver_failure"``, counted, and treated as not stable.
 """
 
