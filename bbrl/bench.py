@@ -235,7 +235,7 @@ def bench_stability(samples: int, seed: int, before: str | None = None) -> None:
         ("cvxpy, rebuilt per check (reference.is_stable)", med["cvxpy"]),
         ("bbrl.stability.check(margin=False): validate+assemble+NNLS", med["check"]),
         ("StabilityContext.check_candidate (feasible-set path)", med["ctx"]),
-        ("bbrl.stability.check(margin=True): + clarabel margin LP", med["margin"]),
+        ("bbrl.stability.check(margin=True): + margin LP (pivots)", med["margin"]),
     ]
     for name, ms in rows:
         print(f"{name:52s} {ms:10.3f} {med['cvxpy'] / ms:12.1f}x")
