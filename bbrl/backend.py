@@ -63,6 +63,11 @@ class Backend(abc.ABC):
         """
         return None
 
+    @property
+    def exact(self) -> bool:
+        """Whether a placement lands exactly where it was commanded (a deterministic world); not known: False."""
+        return False
+
     def seed(self, seed: int | None) -> None:  # noqa: B027 - optional hook
         """Seed any randomness of the backend."""
 

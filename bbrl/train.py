@@ -124,6 +124,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
     a = cfg.agent
     device = torch.device(cfg.device)
     env = config.env_from(cfg)
+    if bool(a.return_bound) and not env.backend.exact:
+        raise ValueError(
+            "agent.return_bound=true assumes a deterministic world (an episode's return bounds Q* from below only "
+            "when its trajectory can be built again), but the backend places with noise: set agent.return_bound=false"
+        )
     engine = instantiate(cfg.engine)  # the independent judge of the solutions the curve counts
     learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), device)
     tracker = RunTracker(run_dir, OmegaConf.to_yaml(cfg, resolve=True), int(cfg.seed), str(cfg.logger.backend),

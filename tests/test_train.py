@@ -81,3 +81,10 @@ def test_epsilon_decays_linearly_then_stays():
     assert epsilon_at(0, 0.5, 0.05, 10) == 0.5
     assert epsilon_at(5, 0.5, 0.05, 10) == pytest.approx(0.275)
     assert epsilon_at(20, 0.5, 0.05, 10) == pytest.approx(0.05)
+
+
+def test_the_return_bound_is_refused_in_a_noisy_world(tmp_path):
+    # an episode's return bounds Q* from below only when the world is deterministic
+    cfg = smoke_cfg("agent.return_bound=true", "env.backend.noise_xz=0.01")
+    with pytest.raises(ValueError, match="agent.return_bound=false"):
+        train(cfg, tmp_path)
