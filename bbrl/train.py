@@ -13,7 +13,9 @@ the README's learning section tabulates them): per episode one rollout on every 
 of the targets it reached (:mod:`bbrl.hindsight`); then ``n_policy_iter`` target-network
 updates with ``n_optim_iter`` Adam steps on batches of ``B`` each, n-step targets cut at the
 first exploratory action (:func:`bbrl.replay.windows`), ``Ψ(S', A')`` evaluated by the online
-network as Algorithm 1 prints (``agent.target_eval=target`` for the DQN variant). With ε > 0
+network as Algorithm 1 prints (``agent.target_eval=target`` for the DQN variant), and with
+``agent.return_bound`` each target raised to the episode's own achieved successor features
+where those are worth more (:class:`bbrl.loss.SuccessorFeatureLoss`). With ε > 0
 a greedy pass after the update gives the solved-task curve; each solution it counts is also
 placed, block by block, in the rigid-body engine (``train/solved_standing``: the count that
 stands at every step). The run ends with a greedy evaluation and ``policy.pt`` (the network
