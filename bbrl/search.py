@@ -2,15 +2,18 @@
 
 Breadth-first in the number of blocks, so the first depth at which some state reaches all
 targets is the fewest blocks found. At each depth every state of the beam is expanded by
-all its feasible placements; children are ranked by (targets reached, then the summed
-distance from each unreached target to the structure) and the best ``width`` distinct
-states are kept. Among the plans that solve the task, the one whose smallest stability
-margin along the whole sequence is largest wins; a plan one block longer wins only if that
+all its feasible placements; children are ranked by (targets reached, then the distance
+from the nearest unreached target to the structure: one target at a time) and the best
+``width`` distinct states are kept (a mirror image counts as the same state on a
+mirror-symmetric task). Among the plans that solve the task, the one whose smallest
+stability margin along the whole sequence is largest wins, and with an engine check
+(:class:`EngineCheck`, the default of :func:`best_plan`) only a plan that stands in the
+rigid-body engine after every placement counts; a plan one block longer wins only if that
 smallest margin is clearly larger (robust sequences for a real robot: a fragile
 intermediate state falls as surely as a fragile final one). The search is deterministic:
 ties keep enumeration order. ``SearchResult.margin`` is that smallest margin along the plan.
 
-Pure numpy/scipy, no torch: the benchmark's known solutions come from here
+Pure numpy/scipy and pymunk, no torch: the benchmark's known solutions come from here
 (``python -m bbrl.search``), and :mod:`bbrl.planners` wraps it as an environment policy.
 """
 
@@ -25,9 +28,11 @@ import numpy as np
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
 from bbrl.geometry import Array, Block
+from bbrl.placements import ActionSet, feasible_placements
 from bbrl.progress import progress_bar
 from bbrl.stability import MARGIN_CAP
 from bbrl.tasks import KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions, store_known_solutions
+from bbrl.world import DEFAULT_SETTINGS, EngineSettings, World
 
 
 def point_polygon_distance(points: Array, polys: Array) -> Array:
@@ -43,7 +48,13 @@ def point_polygon_distance(points: Array, polys: Array) -> Array:
 
 @dataclass(frozen=True)
 class SearchResult:
-    """Outcome of a beam search on one task."""
+    """Outcome of a search on one task.
+
+    ``stands``: whether the plan stands in the rigid-body engine after every placement
+    (:class:`EngineCheck`; ``None`` when it was not checked). ``fewest``: the fewest blocks of
+    any acceptable plan the search found (standing, when checked), which the chosen plan
+    exceeds by at most one block.
+    """
 
     task: str
     solved: bool
@@ -52,6 +63,8 @@ class SearchResult:
     expanded: int
     seconds: float
     width: int
+    stands: bool | None = None
+    fewest: int = 0
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -59,15 +72,12 @@ class SearchResult:
             "solved": self.solved,
             "n_blocks": len(self.blocks),
             "margin": round(self.margin, 6),
+            "stands": self.stands,
             "expanded": self.expanded,
             "seconds": round(self.seconds, 3),
             "width": self.width,
             "placements": [b.as_dict() for b in self.blocks],
         }
-
-
-def _state_key(blocks: tuple[Block, ...]) -> frozenset:
-    return frozenset(geo.canonical_key(b.shape, b.polygon, 5) for b in blocks)
 
 
 class _PathMargins:
@@ -88,6 +98,121 @@ class _PathMargins:
         return out
 
 
+def _block_key(shape: str, polygon: Array) -> tuple:
+    return geo.canonical_key(shape, polygon, 5)
+
+
+_MIRROR = np.array([-1.0, 1.0])
+
+
+def _state_key(blocks: tuple[Block, ...], mirror: bool = False) -> frozenset:
+    """The set of placed polygons (placement order does not matter); with ``mirror``, of their images under x → −x."""
+    return frozenset(_block_key(b.shape, b.polygon * _MIRROR if mirror else b.polygon) for b in blocks)
+
+
+def mirror_symmetric(task: Task, actions: ActionSet) -> bool:
+    """Whether the task, its shapes and the action set are invariant under ``x → −x``.
+
+    Then a state and its mirror image are equally good (mirrored feasible placements, equal
+    margins, the mirrored targets reached), and the search keeps only one of the two.
+    """
+
+    def same(rows: Array) -> bool:  # the set of rows is invariant when the first column changes sign
+        rows = np.asarray(rows, np.float64).reshape(len(rows), -1)
+        flipped = rows * np.r_[-1.0, np.ones(rows.shape[1] - 1)]
+        return sorted(map(tuple, np.round(rows, 6).tolist())) == sorted(map(tuple, np.round(flipped, 6).tolist()))
+
+    obstacles = [(o.x, o.z, o.size) for o in task.obstacles]
+    return (
+        same(task.target_array)
+        and (not obstacles or same(np.array(obstacles)))
+        and same(actions.floor_x)
+        and same(np.asarray(actions.offsets))
+        and all(same(geo.SHAPES[s].vertices) for s in task.shapes)
+    )
+
+
+class EngineCheck:
+    """Whether a plan stands in the rigid-body engine (:mod:`bbrl.world`) after every placement, placed exactly.
+
+    The plan's first ``len(start)`` blocks are the start state as given (an observed state, or
+    nothing); each later block is released exactly as planned under the engine's release
+    protocol and settled. The task's obstacles are not in the engine world: they are regions
+    to keep clear, not supports (as in :func:`bbrl.certify.stands`; a t13 keystone that slid
+    onto its obstacle would otherwise count as standing). Settled states are cached by plan
+    prefix, so plans that share a prefix share its settles (a world reset to a settled state continues exactly like the
+    world that settled it).
+    """
+
+    def __init__(self, settings: EngineSettings, start: tuple[Block, ...] = ()) -> None:
+        self.settings = settings
+        self._start = len(start)
+        self._settled: dict[tuple[Block, ...], tuple[Block, ...] | None] = {tuple(start): tuple(start)}
+        self.placements = 0  #: engine placements run so far (the cost of the checks)
+
+    def stands(self, blocks: tuple[Block, ...]) -> bool:
+        """Whether every placement after the start state keeps all blocks standing."""
+        k = len(blocks)
+        while k > self._start and blocks[:k] not in self._settled:
+            k -= 1
+        settled = self._settled.get(blocks[:k])
+        if settled is None:
+            return False
+        world = World(self.settings)
+        world.reset(settled)
+        for j in range(k, len(blocks)):
+            self.placements += 1
+            fell = world.place(blocks[j]).collapsed
+            self._settled[blocks[: j + 1]] = None if fell else world.blocks
+            if fell:
+                return False
+        return True
+
+
+@dataclass(frozen=True)
+class _Node:
+    """A beam state: its blocks, their polygons, its key (and its mirror image's), each target's distance."""
+
+    blocks: tuple[Block, ...]
+    polygons: Array
+    key: frozenset
+    mirror: frozenset | None
+    dist: Array
+
+
+@dataclass(frozen=True)
+class _Plan:
+    blocks: tuple[Block, ...]
+    margin: float
+    stands: bool | None  # None: not checked in the engine
+
+
+def _preferred(best: _Plan | None, new: _Plan, margin_gain: float) -> _Plan:
+    """The better of a plan and a longer one: standing first, then the longer only if ``margin_gain`` more robust."""
+    if best is None or (new.stands and not best.stands):
+        return new
+    if best.stands and not new.stands:
+        return best
+    return new if new.margin >= best.margin + margin_gain else best
+
+
+def _pick(solving: list[_Node], path_margin: _PathMargins, start: int, engine: EngineCheck | None,
+          max_checks: int) -> _Plan:  # fmt: skip
+    """The solving state of largest path margin (ties: enumeration order) that stands in the engine.
+
+    At most ``max_checks`` of them, in margin order, are replayed in the engine; when none
+    stands, the one of largest margin is returned with ``stands=False``.
+    """
+    margins = np.array([path_margin(s.blocks, start) for s in solving])
+    order = np.argsort(-margins, kind="stable")
+    if engine is None:
+        return _Plan(solving[order[0]].blocks, float(margins[order[0]]), None)
+    for i in order[:max_checks]:
+        if engine.stands(solving[i].blocks):
+            return _Plan(solving[i].blocks, float(margins[i]), True)
+    return _Plan(solving[order[0]].blocks, float(margins[order[0]]), False)
+
+
 def beam_search(
     task: Task,
     physics: Physics = Physics(),
@@ -97,6 +222,8 @@ def beam_search(
     start: Assembly | None = None,
     extra_blocks: int = 1,
     margin_gain: float = 0.05,
+    engine: EngineCheck | None = None,
+    max_checks: int = 16,
 ) -> SearchResult:
     """Fewest-blocks beam search from ``start`` (default: the empty assembly), robust along the way.
 
@@ -105,13 +232,18 @@ def beam_search(
 
     ``per_parent`` caps how many children of one state enter the next beam (default
     ``max(2, width // 8)``), which keeps the beam diverse instead of filling it with
-    near-copies of one promising but dead-end state.
+    near-copies of one promising but dead-end state. On a mirror-symmetric task
+    (:func:`mirror_symmetric`) from a mirror-symmetric start, a state whose mirror image is
+    already in the beam is dropped, so the beam holds twice as many distinct structures.
 
-    Among the solving states found at the first solving depth, the plan whose *smallest*
-    margin along the whole sequence (after every placement, not only the last) is largest
-    wins. The search then goes on for up to ``extra_blocks`` more depths and takes a longer
-    solving plan only if its smallest margin is larger by at least ``margin_gain``: one block
-    more may buy a structure that never passes through a fragile state.
+    Among the solving states found at one depth, the plan whose *smallest* margin along the
+    whole sequence (after every placement, not only the last) is largest wins; with
+    ``engine``, the first of them in that order (at most ``max_checks``) that stands in the
+    rigid-body engine after every placement. The search goes on until a plan stands (or the
+    depth limit), then for up to ``extra_blocks`` more depths, and takes a longer plan only
+    if it stands where the shorter does not, or its smallest margin is larger by at least
+    ``margin_gain``: one block more may buy a structure that never passes through a fragile
+    state.
     """
     cap = max(2, width // 8) if per_parent is None else per_parent
     t0 = time.perf_counter()
@@ -120,71 +252,96 @@ def beam_search(
     root = Assembly(task) if start is None else start
     path_margin = _PathMargins(task, physics)
     if root.solved(physics.contact.tol):
-        return SearchResult(task.name, True, root.blocks, root.stability(physics).margin, 0, 0.0, width)
+        return SearchResult(task.name, True, root.blocks, root.stability(physics).margin, 0, 0.0, width,
+                            None if engine is None else True, len(root))  # fmt: skip
     dist0 = targets[:, 1].copy()  # distance to the floor
     if len(root):
         dist0 = np.minimum(dist0, point_polygon_distance(targets, root.polygons).min(0))
-    beam: list[tuple[Assembly, Array]] = [(root, dist0)]
+    key0 = _state_key(root.blocks)
+    mirror0 = _state_key(root.blocks, mirror=True)
+    symmetric = mirror0 == key0 and mirror_symmetric(task, physics.actions)
+    beam = [_Node(root.blocks, root.polygons.reshape(-1, 4, 2), key0, mirror0 if symmetric else None, dist0)]
     expanded = 0
-    best: tuple[Assembly, float] | None = None  # the chosen solving state and its path margin
+    best: _Plan | None = None
+    fewest = 0
     extra_left = extra_blocks
     for _depth in range(limit - len(root)):
-        children: list[tuple[float, int, Assembly, Array]] = []
-        seen: set[frozenset] = set()
-        solving: list[Assembly] = []
-        order = 0
-        for state, dist in beam:
-            fs = state.feasible(physics)
-            expanded += 1
-            c = fs.candidates
-            if len(c) == 0:
-                continue
-            d_new = point_polygon_distance(targets, c.polygon)  # (K, T)
-            d_child = np.minimum(dist[None, :], d_new)
-            reached = d_child <= geo.EXACT_TOL
-            n_reached = reached.sum(1)
-            h = np.where(reached, 0.0, d_child).sum(1)
-            # Tie-break towards blocks near an unreached target (a far block adds nothing).
-            unreached = dist > geo.EXACT_TOL
-            near = d_new[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
-            score = -1000.0 * n_reached + h + 0.01 * near
-            taken = 0
-            for i in np.argsort(score, kind="stable"):
-                if taken >= cap and n_reached[i] < len(targets):
-                    break
-                child = state.add(c.placement(int(i)).block)
-                key = _state_key(child.blocks)
-                if key in seen:
-                    continue
-                seen.add(key)
-                if n_reached[i] == len(targets):
-                    solving.append(child)
-                    continue  # a solved state is an end, not a parent
-                children.append((float(score[i]), order, child, d_child[i]))
-                order += 1
-                taken += 1
+        children, solving = _expand(beam, task, physics, cap)
+        expanded += len(beam)
         if solving:
-            margins = [path_margin(s.blocks, len(root)) for s in solving]
-            k = int(np.argmax(margins))  # first of the largest: enumeration order breaks ties
-            if best is None:
-                best = (solving[k], margins[k])
-            elif margins[k] >= best[1] + margin_gain:
-                best = (solving[k], margins[k])
-        if best is not None:
+            pick = _pick(solving, path_margin, len(root), engine, max_checks)
+            if not fewest or (pick.stands and not (best and best.stands)):
+                fewest = len(pick.blocks)
+            best = _preferred(best, pick, margin_gain)
+        if best is not None and best.stands is not False:
             if extra_left <= 0:
                 break
             extra_left -= 1
         if not children:
             break
         children.sort(key=lambda c: (c[0], c[1]))
-        beam = [(c[2], c[3]) for c in children[:width]]
+        beam = [c[2] for c in children[:width]]
     seconds = time.perf_counter() - t0
     if best is None:
-        return SearchResult(task.name, False, (), 0.0, expanded, seconds, width)
-    return SearchResult(task.name, True, best[0].blocks, best[1], expanded, seconds, width)
+        return SearchResult(task.name, False, (), 0.0, expanded, seconds, width, None, 0)
+    return SearchResult(task.name, True, best.blocks, best.margin, expanded, seconds, width, best.stands, fewest)
 
 
-def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | None = None) -> SearchResult:
+def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
+            ) -> tuple[list[tuple[float, int, _Node]], list[_Node]]:  # fmt: skip
+    """Children of every beam state, ranked by score (with enumeration order), and the solving ones.
+
+    Children are ranked by (targets reached, then the summed distance from each unreached
+    target to the structure, then a small pull towards unreached targets); at most ``cap``
+    unsolved children per parent are kept, duplicates (and mirror images) dropped.
+    """
+    targets = task.target_array
+    obstacles = task.obstacle_polygons
+    children: list[tuple[float, int, _Node]] = []
+    seen: set[frozenset] = set()
+    solving: list[_Node] = []
+    for node in beam:
+        c = feasible_placements(node.polygons, task.shapes, obstacles, physics.actions, physics.contact).candidates
+        if len(c) == 0:
+            continue
+        d_new = point_polygon_distance(targets, c.polygon)  # (K, T)
+        d_child = np.minimum(node.dist[None, :], d_new)
+        reached = d_child <= geo.EXACT_TOL
+        n_reached = reached.sum(1)
+        # One target at a time: the distance to the nearest unreached one. A summed distance
+        # ranks every split of the blocks between far-apart targets alike, and the beam fills
+        # with products of a few partial structures per target (t07, t14 failed that way).
+        h = np.where(reached, np.inf, d_child).min(1)
+        h = np.where(np.isfinite(h), h, 0.0)
+        # Tie-break towards blocks near an unreached target (a far block adds nothing).
+        unreached = node.dist > geo.EXACT_TOL
+        near = d_new[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
+        score = -1000.0 * n_reached + h + 0.01 * near
+        taken = 0
+        for i in np.argsort(score, kind="stable"):
+            if taken >= cap and n_reached[i] < len(targets):
+                break
+            shape, poly = geo.SHAPE_NAMES[int(c.shape[i])], c.polygon[i]
+            key = node.key | {_block_key(shape, poly)}
+            if key in seen:
+                continue
+            seen.add(key)
+            mirror = None
+            if node.mirror is not None:
+                mirror = node.mirror | {_block_key(shape, poly * _MIRROR)}
+                seen.add(mirror)
+            child = _Node((*node.blocks, c.placement(int(i)).block), np.concatenate([node.polygons, poly[None]]),
+                          key, mirror, d_child[i])  # fmt: skip
+            if n_reached[i] == len(targets):
+                solving.append(child)
+                continue  # a solved state is an end, not a parent
+            children.append((float(score[i]), len(children), child))
+            taken += 1
+    return children, solving
+
+
+def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | None = None,
+                  engine: EngineCheck | None = None) -> SearchResult:  # fmt: skip
     """Greedy rollout on the reward: always the placement with the largest ``⟨φ(S, A), w(T)⟩`` (field cost + reach)."""
     from bbrl import features
 
@@ -204,36 +361,60 @@ def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | No
         state = state.add(c.placement(int(np.argmax(r))).block)
     solved = state.solved(physics.contact.tol)
     margin = _PathMargins(task, physics)(state.blocks, 0 if start is None else len(start)) if solved else 0.0
+    stands = engine.stands(state.blocks) if solved and engine is not None else None
     return SearchResult(task.name, solved, state.blocks if solved else (), margin, expanded,
-                        time.perf_counter() - t0, 1)  # fmt: skip
+                        time.perf_counter() - t0, 1, stands, len(state) if solved else 0)  # fmt: skip
 
 
 def best_plan(
-    task: Task, physics: Physics = Physics(), width: int = 128, start: Assembly | None = None
+    task: Task,
+    physics: Physics = Physics(),
+    width: int = 128,
+    start: Assembly | None = None,
+    engine: EngineSettings | None = DEFAULT_SETTINGS,
+    max_width: int | None = None,
 ) -> SearchResult:
-    """The best plan of three searches: fewest blocks, unless one more block buys ``margin_gain`` of path margin.
+    """The best plan of three searches: standing in the engine, fewest blocks, unless one more buys margin.
 
     Beam search with and without the per-parent cap, and the greedy rollout on the shaped
     reward: none dominates on the benchmark (the cap helps towers and hurts some spans; on
-    two far-apart towers the greedy rollout finds a plan where both beams fail).
+    two far-apart towers the greedy rollout finds a plan where both beams fail). With
+    ``engine`` (the default), every plan is replayed in the rigid-body engine and one that
+    stands after every placement wins over one that does not. When no search finds a
+    standing plan, the beams run again twice as wide, up to ``max_width`` (default ``2 width``).
     """
-    runs = [
-        beam_search(task, physics, width=width, start=start),
-        beam_search(task, physics, width=width, per_parent=width, start=start),
-        greedy_reward(task, physics, start=start),
-    ]
-    total = sum(r.seconds for r in runs)
-    solved = [r for r in runs if r.solved]
-    best = _most_robust(solved) if solved else runs[0]
-    return SearchResult(best.task, best.solved, best.blocks, best.margin, sum(r.expanded for r in runs), total, width)
+    check = None if engine is None else EngineCheck(engine, () if start is None else start.blocks)
+    greedy = greedy_reward(task, physics, start=start, engine=check)
+    runs: list[SearchResult] = []
+    w, top = width, 2 * width if max_width is None else max_width
+    while True:
+        runs += [beam_search(task, physics, width=w, start=start, engine=check),
+                 beam_search(task, physics, width=w, per_parent=w, start=start, engine=check)]  # fmt: skip
+        if any(r.solved and r.stands is not False for r in [*runs, greedy]) or 2 * w > top:
+            break
+        w *= 2
+    runs.append(greedy)
+    best = _most_robust(runs)
+    return SearchResult(best.task, best.solved, best.blocks, best.margin, sum(r.expanded for r in runs),
+                        sum(r.seconds for r in runs), w, best.stands, best.fewest)  # fmt: skip
 
 
 def _most_robust(results: list[SearchResult], margin_gain: float = 0.05) -> SearchResult:
-    """Fewest blocks then largest path margin; a plan one block longer only if its margin is ``margin_gain`` larger."""
-    ranked = sorted(results, key=lambda r: (len(r.blocks), -r.margin))
+    """The plan to take of several searches' results (an unsolved one when nothing solves).
+
+    Standing plans first; then fewest blocks and largest path margin, and one block more than
+    the fewest any search found only for ``margin_gain`` more margin (never two more).
+    """
+    pool = [r for r in results if r.solved]
+    if not pool:
+        return results[0]
+    standing = [r for r in pool if r.stands is not False]
+    pool = standing or pool
+    fewest = min(r.fewest for r in pool)
+    ranked = sorted((r for r in pool if len(r.blocks) <= fewest + 1), key=lambda r: (len(r.blocks), -r.margin))
     best = ranked[0]
     for r in ranked[1:]:
-        if len(r.blocks) <= len(ranked[0].blocks) + 1 and r.margin >= best.margin + margin_gain:
+        if r.margin >= best.margin + margin_gain:
             best = r
     return best
 
@@ -250,6 +431,8 @@ def main(argv: list[str] | None = None) -> int:
         help="with --write: replace every stored solution (after a change of the physics default)",
     )
     ap.add_argument("--physics", default="robust", help="conf/physics/NAME.yaml: the contact model to plan with")
+    ap.add_argument("--no-engine", action="store_true",
+                    help="do not replay plans in the rigid-body engine (RBE alone decides)")  # fmt: skip
     args = ap.parse_args(argv)
     tasks = benchmark()
     if args.tasks:
@@ -261,19 +444,26 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         raise SystemExit(str(exc)) from None
     results = {}
-    print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'expanded':>8s} {'s':>7s}")
+    engine = None if args.no_engine else DEFAULT_SETTINGS
+    print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'stands':>6s} {'expanded':>8s} {'s':>7s}")
+    t0 = time.perf_counter()
     with progress_bar(len(tasks), "search", unit="task") as bar:
         for task in tasks:
-            r = best_plan(task, physics, width=args.width)
+            r = best_plan(task, physics, width=args.width, engine=engine)
             results[task.name] = r.as_dict()
-            bar.write(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {r.expanded:8d} "
-                      f"{r.seconds:7.2f}")  # fmt: skip
+            stands = "-" if r.stands is None else "yes" if r.stands else "no"
+            bar.write(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {stands:>6s} "
+                      f"{r.expanded:8d} {r.seconds:7.2f}")  # fmt: skip
             bar.update()
             bar.set_postfix_str(f"solved {sum(v['solved'] for v in results.values())}/{len(results)}")
+    print(f"solved {sum(v['solved'] for v in results.values())}/{len(results)}, standing in the engine "
+          f"{sum(v['stands'] is True for v in results.values())}; {time.perf_counter() - t0:.1f} s")  # fmt: skip
     if args.write:
         kept = store_known_solutions(
             results,
-            f"python -m bbrl.search --width {args.width} --physics {args.physics} --write",
+            f"python -m bbrl.search --width {args.width} --physics {args.physics}"
+            + (" --no-engine" if args.no_engine else "")
+            + " --write",
             args.physics,
             replace=args.replace,
         )

@@ -1,0 +1,71 @@
+"""The beam planner: mirror symmetry, the engine check, the one-block allowance, hard benchmark tasks."""
+
+import numpy as np
+import pytest
+
+from bbrl.assembly import Assembly
+from bbrl.certify import stands
+from bbrl.config import physics_preset
+from bbrl.geometry import Block, Pose
+from bbrl.placements import ActionSet
+from bbrl.search import EngineCheck, SearchResult, _most_robust, beam_search, best_plan, mirror_symmetric
+from bbrl.tasks import Obstacle, Task, task_by_name
+from bbrl.world import DEFAULT_SETTINGS
+
+ROBUST = physics_preset("robust")
+
+
+def test_mirror_symmetry_needs_mirrored_targets_obstacles_and_actions():
+    sym = Task("sym", targets=((-2.0, 3.0), (2.0, 3.0)), obstacles=(Obstacle(0.0, 0.5, 1.0),))
+    assert mirror_symmetric(sym, ActionSet())
+    assert not mirror_symmetric(Task("one side", targets=((-2.0, 3.0),)), ActionSet())
+    lopsided = Task("obstacle off centre", targets=((0.0, 3.0),), obstacles=(Obstacle(0.5, 0.5, 1.0),))
+    assert not mirror_symmetric(lopsided, ActionSet())
+    assert not mirror_symmetric(sym, ActionSet(offsets=(0.0, 0.5)))
+
+
+def test_the_engine_check_agrees_with_a_fresh_replay_and_caches_prefixes():
+    square = [Block("square", Pose(0.0, 0.5 + k, 0.0)) for k in range(3)]
+    leaning = [Block("square", Pose(0.0, 0.5, 0.0)), Block("square", Pose(0.5, 1.5, 0.0))]  # centroid on the edge
+    check = EngineCheck(DEFAULT_SETTINGS)
+    assert check.stands(tuple(square)) == stands(square, DEFAULT_SETTINGS)[0] is True
+    assert check.stands(tuple(leaning)) == stands(leaning, DEFAULT_SETTINGS)[0] is False
+    n = check.placements
+    assert check.stands(tuple(square[:2])) and check.placements == n  # a cached prefix costs no settle
+
+
+def _result(n, margin, fewest, stands=True):
+    blocks = tuple(Block("square", Pose(0.0, 0.5 + k, 0.0)) for k in range(n))
+    return SearchResult("t", True, blocks, margin, 0, 0.0, 1, stands, fewest)
+
+
+def test_one_block_more_than_the_fewest_any_search_found_and_never_two():
+    # a search that found 5 blocks first but returned 6 (for margin), another that returned 7
+    best = _most_robust([_result(6, 0.30, 5), _result(7, 0.50, 7), _result(5, 0.20, 5)])
+    assert len(best.blocks) == 6
+    # a standing plan beats a shorter one that falls in the engine
+    assert len(_most_robust([_result(4, 0.5, 4, stands=False), _result(6, 0.1, 6)]).blocks) == 6
+
+
+@pytest.mark.parametrize("name", ["t07_twin_towers", "t12_high_arch", "t13_keystone"])
+def test_beam_planner_solves_hard_tasks_with_plans_that_stand_in_the_engine_at_every_step(name):
+    task = task_by_name(name)
+    r = best_plan(task, ROBUST, width=128)
+    assert r.solved and r.stands and Assembly(task, r.blocks).solved()
+    a = Assembly(task)
+    for b in r.blocks:  # every step is a feasible placement under the planner's physics
+        fs = a.feasible(ROBUST).candidates
+        assert np.min(np.abs(fs.polygon - b.polygon).reshape(len(fs), -1).max(1)) < 1e-9
+        a = a.add(b)
+    # independent truth: a fresh engine world, block by block
+    assert stands(r.blocks, DEFAULT_SETTINGS) == (True, -1)
+
+
+def test_without_the_engine_check_a_t13_plan_that_falls_can_win():
+    # the 4-block keystone wedged between two parallel 60-degree faces: RBE (margin 0.33) says stable, the
+    # engine lets it slide down; the engine check rejects it
+    task = task_by_name("t13_keystone")
+    plain = beam_search(task, ROBUST, width=128)
+    checked = beam_search(task, ROBUST, width=128, engine=EngineCheck(DEFAULT_SETTINGS))
+    assert plain.stands is None and checked.stands is True
+    assert not stands(plain.blocks, DEFAULT_SETTINGS)[0] and stands(checked.blocks, DEFAULT_SETTINGS)[0]
