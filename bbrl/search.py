@@ -24,6 +24,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
@@ -98,8 +99,14 @@ class _PathMargins:
         return out
 
 
-def _block_key(shape: str, polygon: Array) -> tuple:
-    return geo.canonical_key(shape, polygon, 5)
+def _polygon_keys(shape: NDArray[np.int64], polygons: Array) -> list[tuple[int, ...]]:
+    """One hashable key per polygon ``(K, v, 2)``: its shape index and its vertices to 1e-5, in sorted order.
+
+    Equal for identical polygons of the same shape whatever their vertex order.
+    """
+    q = np.round(polygons * 1e5).astype(np.int64)
+    v = np.sort(q[..., 0] * (1 << 31) + q[..., 1], axis=1)  # one integer per vertex (|q| < 2**30)
+    return list(map(tuple, np.concatenate([np.asarray(shape, np.int64)[:, None], v], 1).tolist()))
 
 
 _MIRROR = np.array([-1.0, 1.0])
@@ -107,7 +114,11 @@ _MIRROR = np.array([-1.0, 1.0])
 
 def _state_key(blocks: tuple[Block, ...], mirror: bool = False) -> frozenset:
     """The set of placed polygons (placement order does not matter); with ``mirror``, of their images under x → −x."""
-    return frozenset(_block_key(b.shape, b.polygon * _MIRROR if mirror else b.polygon) for b in blocks)
+    if not blocks:
+        return frozenset()
+    shape = np.array([geo.SHAPE_NAMES.index(b.shape) for b in blocks])
+    polygons = np.stack([b.polygon for b in blocks])
+    return frozenset(_polygon_keys(shape, polygons * _MIRROR if mirror else polygons))
 
 
 def mirror_symmetric(task: Task, actions: ActionSet) -> bool:
@@ -318,20 +329,21 @@ def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
         near = d_new[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
         score = -1000.0 * n_reached + h + 0.01 * near
         taken = 0
+        keys = _polygon_keys(c.shape, c.polygon)
+        mirrors = _polygon_keys(c.shape, c.polygon * _MIRROR) if node.mirror is not None else None
         for i in np.argsort(score, kind="stable"):
             if taken >= cap and n_reached[i] < len(targets):
                 break
-            shape, poly = geo.SHAPE_NAMES[int(c.shape[i])], c.polygon[i]
-            key = node.key | {_block_key(shape, poly)}
+            key = node.key | {keys[i]}
             if key in seen:
                 continue
             seen.add(key)
             mirror = None
-            if node.mirror is not None:
-                mirror = node.mirror | {_block_key(shape, poly * _MIRROR)}
+            if node.mirror is not None and mirrors is not None:
+                mirror = node.mirror | {mirrors[i]}
                 seen.add(mirror)
-            child = _Node((*node.blocks, c.placement(int(i)).block), np.concatenate([node.polygons, poly[None]]),
-                          key, mirror, d_child[i])  # fmt: skip
+            polygons = np.concatenate([node.polygons, c.polygon[i : i + 1]])
+            child = _Node((*node.blocks, c.placement(int(i)).block), polygons, key, mirror, d_child[i])
             if n_reached[i] == len(targets):
                 solving.append(child)
                 continue  # a solved state is an end, not a parent
