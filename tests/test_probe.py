@@ -1,0 +1,47 @@
+"""bbrl.probe: walking a stored solution under a policy whose Q is known by construction."""
+
+import pytest
+import torch
+
+from bbrl.env import AssemblyEnv
+from bbrl.nets import SuccessorFeatures
+from bbrl.policy import SuccessorFeaturePolicy
+from bbrl.probe import main, probe
+from bbrl.tasks import load_known_solutions, task_by_name
+
+
+def test_an_untrained_residual_net_values_each_step_at_its_immediate_reward():
+    # Ψ = φ(S, A) + U with U zero-initialised: Q(S, A) is the immediate reward, so along the
+    # solution Q(sol) = r_t and G_t = r_t + γ G_{t+1}, with G at the last step = its reward
+    env = AssemblyEnv([task_by_name("t01_column")], seed=0)
+    net = SuccessorFeatures(widths=[4, 8], bf16=False, residual=True)
+    policy = SuccessorFeaturePolicy(net)
+    solution = load_known_solutions()["t01_column"]
+    gamma = 0.5
+    steps, solved = probe(env, policy, 0, solution, gamma)
+    assert solved and len(steps) == len(solution)
+    rewards = [s.q_solution for s in steps]
+    assert steps[-1].ret == pytest.approx(rewards[-1], abs=1e-4)
+    for a, b in zip(steps, steps[1:]):
+        assert a.ret == pytest.approx(a.q_solution + gamma * b.ret, abs=1e-4)
+    assert steps[-1].q_solution > 7.0  # the block that reaches the target earns the bonus B = 8 (less its field cost)
+    for s in steps:
+        assert s.q_argmax >= s.q_solution and (s.rank == 0) == (s.q_argmax == pytest.approx(s.q_solution))
+
+
+def test_the_command_names_an_unknown_task(tmp_path, capsys):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from bbrl import config
+    from bbrl.policy import save_policy
+
+    net = SuccessorFeatures(widths=[4, 8], bf16=False, residual=True)
+    config.register()
+    with initialize_config_dir(config_dir=str(config.CONF_DIR), version_base="1.3"):
+        cfg = compose("config")
+    path = save_policy(tmp_path / "p.pt", net, {"widths": [4, 8], "bf16": False, "residual": True},
+                       dict(OmegaConf.to_container(cfg.features)))  # fmt: skip
+    assert main([str(path), "--tasks", "t99_nothing"]) == 2
+    assert "no task 't99_nothing'" in capsys.readouterr().err
+    assert main([str(tmp_path / "missing.pt")]) == 2
