@@ -1,8 +1,10 @@
 """The public stability check on user-supplied polygons, with input validation.
 
-Validation runs on all polygons at once (one array when they have equal vertex counts); only
-a polygon that fails a test, or that has redundant vertices to merge, goes through the
-polygon-by-polygon path, which says what is wrong with it.
+The common case (valid polygons of one vertex count, nothing to merge) is validated and
+assembled in one pass by :mod:`.fast`; everything else takes the general path here, which
+validates all polygons at once where it can (one array when they have equal vertex counts) and
+polygon by polygon where one fails a test or has redundant vertices to merge, saying what is
+wrong with it. Both give the same matrices.
 """
 
 from __future__ import annotations
@@ -10,9 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from bbrl import geometry as geo
-from bbrl.geometry import Array, Interfaces
+from bbrl.geometry import Array
+from bbrl.stability import fast
 from bbrl.stability.contact import ContactModel
-from bbrl.stability.equilibrium import EquilibriumSystem, assemble, equilibrium_matrices
+from bbrl.stability.equilibrium import equilibrium_matrices
 from bbrl.stability.solver import MARGIN_CAP, STABLE, StabilityResult, solve
 
 #: Turns (cross products of consecutive edges) at most this small are straight: the vertex is redundant.
@@ -156,39 +159,10 @@ def check(polygons: list | Array, contact: ContactModel | None = None, *, margin
     contact = _PAPER_RBE if contact is None else contact
     if not isinstance(contact, ContactModel):
         raise InvalidAssemblyError(f"'contact' must be a ContactModel, got {type(contact).__name__}")
-    system = _fast_system(polygons, contact)
+    system = fast.system(polygons, contact)
     if system is None:
         polys = _validated(polygons, contact.tol)
         if len(polys) == 0:
             return StabilityResult(True, MARGIN_CAP if margin else 0.0, STABLE)
         system = equilibrium_matrices(polys, contact)
     return solve(system, margin=margin, min_margin=contact.min_margin)
-
-
-def _fast_system(polygons: object, contact: ContactModel) -> EquilibriumSystem | None:
-    """Validation and matrices in one pass, for polygons of equal vertex counts that need no merging.
-
-    Faces, bounding boxes and the pairs of nearby polygons serve both the overlap test and the
-    contact search, and the areas of the validation are the weights. Returns None wherever the
-    general path has something to say (an error, vertices to merge, mixed vertex counts).
-    """
-    if contact.tol < 1e-9:
-        return None  # the overlap test would need the separation bound: the general path has it
-    if not isinstance(polygons, (list, tuple, np.ndarray)) or len(polygons) == 0:
-        return None
-    stacked = _stacked(polygons, contact.tol)
-    if stacked is None:
-        return None
-    polys, areas, f = stacked
-    n, tol = len(polys), contact.tol
-    idx = np.arange(n)
-    boxes = geo.bounding_boxes(polys)
-    gap = geo.box_gaps(boxes, boxes)
-    i, j = geo.near_pairs(gap, tol, idx, idx, upper_only=True)
-    doubt = gap[i, j] <= 0  # boxes apart: polygons apart
-    if doubt.any() and not geo.separation_exceeds(polys, polys, i[doubt], j[doubt], -tol, False, f, f).all():
-        return None  # an overlap: the general path names it
-    floor = geo.floor_interfaces(polys, idx, tol, contact.angle_tol_deg, f)
-    pairs = geo.block_interfaces(polys, idx, polys, idx, tol, contact.angle_tol_deg, upper_only=True,
-                                 faces_a=f, faces_b=f, pairs=(i, j))  # fmt: skip
-    return assemble(geo.polygon_centroids(polys), areas, Interfaces.concat([floor, pairs]), contact)
