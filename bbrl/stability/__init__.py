@@ -38,8 +38,9 @@ faces. :class:`ContactModel`'s field defaults are the paper's RBE (no margin, no
 
 Layout (compas_cra's setup-vs-solve split): :mod:`.equilibrium` builds the matrices,
 :mod:`.solver` decides them (:mod:`.vertex`: the margin's pivots), :mod:`.check` validates user
-input, :mod:`.context` checks many candidate blocks against one assembly (the feasible-set hot
-path; :mod:`.cone` decides the candidates' small 3-row problems in batch by certificates),
+input (:mod:`.fast`: the common case validated and assembled in one pass, the same matrices),
+:mod:`.context` checks many candidate blocks against one assembly (the feasible-set hot path;
+:mod:`.cone` decides the candidates' small 3-row problems in batch by certificates),
 ``python -m bbrl.stability FILE.json`` is the CLI. A solver failure never raises: it is the status
 ``"solver_failure"``, counted, and treated as not stable.
 """

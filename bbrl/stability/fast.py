@@ -57,17 +57,15 @@ MAX_VERTICES = 7
 def _layout(n: int, v: int) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]]:
     """Index tables for ``n`` polygons of ``v`` vertices, built once (never modified).
 
-    The pairs ``i < j`` as an ``(n, n)`` mask; for each face pair ``(f, g)`` the flat index in the
-    face table of face ``f`` (``(v, v, 1)``, polygon 0) and of the two ends ``g``, ``g + 1`` of
-    face ``g`` (``(2, v, v, 1)``).
+    The pairs ``i < j`` as an ``(n, n)`` mask; for each face pair ``f v + g`` the flat index in
+    the face table (polygon 0) of face ``f`` and of face ``g`` (``(v v,)`` each).
     """
     upper = np.triu(np.ones((n, n), bool), 1)
-    f, g = np.meshgrid(np.arange(v), np.arange(v), indexing="ij")
-    face_a = (f * n)[:, :, None]
-    ends_b = np.stack((g * n, (g + 1) * n))[:, :, :, None]
-    for arr in (upper, face_a, ends_b):
+    face_a = np.repeat(np.arange(v), v) * n
+    face_b = np.tile(np.arange(v), v) * n  # its end g + 1 is n further (row v repeats vertex 0)
+    for arr in (upper, face_a, face_b):
         arr.setflags(write=False)
-    return upper, face_a, ends_b
+    return upper, face_a, face_b
 
 
 @functools.lru_cache(maxsize=256)
@@ -86,7 +84,7 @@ def _entries(m: int, kf: int) -> tuple[NDArray[np.int64], Array, NDArray[np.int6
     return interface, sign, at
 
 
-def _validated(polygons: object) -> tuple[Array, Array, float] | None:
+def _validated(polygons: list | tuple | np.ndarray) -> tuple[Array, Array, float] | None:
     """Polygons ``(n, v, 2)`` counter-clockwise, their areas, the largest coordinate; None if any needs a word.
 
     The tests of :func:`bbrl.stability.check._polygon` up to the floor and convexity ones (made
@@ -163,7 +161,7 @@ def _floor_faces(table: Array, pts: Array, tol: float, cos_tol: float) -> tuple[
     return k, f * n + k
 
 
-#: Rows of the gathered face pairs: a's face (the table's rows), b's face normal minus a's, (lo, hi, d0 + d1).
+#: Rows of the face pairs' data: a's face (the table's rows), b's face normal, (d0, d1, lo, hi).
 _NB, _SEG = 7, 9
 
 
@@ -173,39 +171,40 @@ def _flush_faces(
 ) -> tuple[NDArray[np.int64], Array] | None:  # fmt: skip
     """Flush contacts between the pairs ``(i, j)`` (:func:`bbrl.geometry.block_interfaces`), after the overlap test.
 
-    For each contact (in the order of pair, face of ``a``, face of ``b``): its pair, and ``(12, k)``
-    rows: the face of ``a`` (the table's rows), ``a``'s normal minus ``b``'s, and ``(lo, hi, d0 + d1)``
-    (the segment along ``a``'s face, the distances of the ends of ``b``'s face from it). None if a
-    pair overlaps (the general path names it).
+    Every face pair ``(f, g)`` of every pair is one column (pair by pair, as the general path
+    orders its contacts). Returns, for each contact, its pair and ``(13, k)`` rows: the face of
+    ``a`` (the table's rows), the normal of the face of ``b``, and ``(d0, d1, lo, hi)``: the
+    distances of the ends of ``b``'s face from ``a``'s, and the segment along ``a``'s face. None if
+    a pair overlaps (the general path names it).
     """
     v, n_pairs = arr.shape[1], len(i)
-    _, face_a, ends_b = layout
+    _, face_a, face_b = layout
     flat_table = table.reshape(7, -1)
-    rows = np.empty((12, v, v, n_pairs))
-    fa = flat_table.take(face_a + i, axis=1, out=rows[:7])  # (7, v, v, p): face f of a, for each face pair (f, g)
-    fb = flat_table[: _NZ + 1].take(ends_b + j, axis=1)  # (4, 2, v, v, p): the two ends of face g of b
-    ends = fb[_X : _Z + 1] - fa[_X : _Z + 1, None]  # (coord, end, ...) from a's face start
-    across = ends * fa[_NX : _NZ + 1, None]
-    dist = across[0] + across[1]  # (end, v, v, p)
+    rows = np.empty((13, n_pairs * v * v))
+    fa = flat_table.take((i[:, None] + face_a).reshape(-1), axis=1, out=rows[:7])  # face f of a
+    at_b = (j[:, None] + face_b).reshape(-1)  # face g of b (its end g + 1: n further)
+    start = flat_table[: _NZ + 1].take(at_b, axis=1)  # b's vertex g and its face's normal
+    np.copyto(rows[_NB:_SEG], start[_NX:])
+    ends = np.empty((2, 2, rows.shape[1]))  # (end, coord): from a's face start
+    np.subtract(start[: _Z + 1], fa[: _Z + 1], out=ends[0])
+    np.subtract(flat_table[: _Z + 1].take(at_b + len(arr), axis=1), fa[: _Z + 1], out=ends[1])
+    across = ends * fa[_NX : _NZ + 1]
+    dist = np.add(across[:, 0], across[:, 1], out=rows[_SEG : _SEG + 2])  # (end, ...): along a's normal
     # the separating axes of a clear -tol by the margin: apart; the rest by the general path's own test
-    gap = np.maximum.reduce(np.minimum.reduce(dist[0], 1), 0)
+    gap = dist[0].reshape(n_pairs, v, v).min(2).max(1)
     if np.count_nonzero(gap < margin - tol):
         doubt = np.flatnonzero(gap < margin - tol)
         if not geo.separation_exceeds(arr, arr, i[doubt], j[doubt], -tol, False).all():
             return None
-    along = ends * fa[_TX : _TZ + 1, None]
-    pos = along[0] + along[1]
-    nb = fb[_NX : _NZ + 1, 0]
-    dot = nb * fa[_NX : _NZ + 1]
-    np.subtract(fa[_NX : _NZ + 1], nb, out=rows[_NB:_SEG])
+    along = ends * fa[_TX : _TZ + 1]
+    pos = along[:, 0] + along[:, 1]
+    dot = start[_NX:] * fa[_NX : _NZ + 1]
     flat = np.abs(dist) <= tol
-    seg = rows[_SEG:]
-    np.maximum(np.minimum(pos[0], pos[1]), 0.0, out=seg[0])
-    np.minimum(np.maximum(pos[0], pos[1]), fa[_LEN], out=seg[1])
-    np.add(dist[0], dist[1], out=seg[2])
-    keep = (dot[0] + dot[1] <= -cos_tol) & flat[0] & flat[1] & (seg[1] - seg[0] > MIN_LENGTH)
-    pair, face_pair = np.divmod(np.flatnonzero(keep.transpose(2, 0, 1)), v * v)  # pair by pair, as the general path
-    return pair, rows.reshape(12, -1).take(face_pair * n_pairs + pair, axis=1)
+    lo = np.maximum(np.minimum(pos[0], pos[1]), 0.0, out=rows[_SEG + 2])
+    hi = np.minimum(np.maximum(pos[0], pos[1]), fa[_LEN], out=rows[_SEG + 3])
+    keep = (dot[0] + dot[1] <= -cos_tol) & flat[0] & flat[1] & (hi - lo > MIN_LENGTH)
+    q = np.flatnonzero(keep)
+    return q // (v * v), rows.take(q, axis=1)
 
 
 def _segments(rows: Array, out: Array) -> None:
@@ -215,11 +214,12 @@ def _segments(rows: Array, out: Array) -> None:
     the mean of their outward normals.
     """
     n, s, t = rows[_NX : _NZ + 1], rows[_X : _Z + 1], rows[_TX : _TZ + 1]
-    nrm = rows[_NB:_SEG]
+    nrm = n - rows[_NB:_SEG]
     sq = nrm * nrm
     np.divide(nrm, np.sqrt(sq[0] + sq[1]), out=out[4:6])
-    mid = (0.5 * (0.5 * rows[_SEG + 2])) * n
-    np.add(s + rows[_SEG : _SEG + 2, None] * t, mid, out=out[0:4].reshape(2, 2, -1))
+    mid = (0.5 * (0.5 * (rows[_SEG] + rows[_SEG + 1]))) * n
+    np.add(s + rows[_SEG + 2] * t, mid, out=out[0:2])
+    np.add(s + rows[_SEG + 3] * t, mid, out=out[2:4])
 
 
 def _columns(rows: Array, touched: NDArray[np.int64], kf: int, centroids: Array, mu: float | Array, n: int) -> Array:
