@@ -28,8 +28,12 @@ from bbrl.env import blocks_from_params
 from bbrl.geometry import SHAPE_NAMES, SHAPES, Block
 from bbrl.search import best_plan
 from bbrl.tasks import Task
+from bbrl.world import DEFAULT_SETTINGS, EngineSettings
 
 log = logging.getLogger(__name__)
+
+#: How deep (block units) the beam planner covers targets when it can: 4 σ of the paper's placement noise.
+REACH_MARGIN = 0.1
 
 
 class _RowPolicy(TensorDictModuleBase):
@@ -87,9 +91,11 @@ class BeamPolicy(_RowPolicy):
 
     The plan's next block is matched to the nearest feasible candidate of the observed state
     (within ``plan_tolerance`` block units and ``plan_angle_tolerance_deg``); the planner plans
-    again from the observed state only when nothing matches. When no plan reaches the targets
-    it logs a warning, counts it in :attr:`no_plan`, and takes the placement with the best
-    immediate reward.
+    again from the observed state only when nothing matches. Plans are replayed in the
+    rigid-body engine from the observed state (``engine``; ``None``: RBE alone decides), and
+    one that stands after every placement is preferred. When no plan reaches the targets it
+    logs a warning, records it in :attr:`no_plan_states` (task, blocks observed) and
+    :attr:`no_plan`, and takes the placement with the best immediate reward.
 
     Args:
         tasks: The env's tasks, indexed by the observation's ``task_index``.
@@ -98,6 +104,10 @@ class BeamPolicy(_RowPolicy):
         plan_tolerance: The feasible candidate nearest to the plan's next block must lie this close to it
             (block units); otherwise the planner plans again from the observed state.
         plan_angle_tolerance_deg: ... and be turned by at most this much (modulo the shape's symmetry).
+        engine: The rigid-body engine settings plans are checked with (:class:`bbrl.search.EngineCheck`).
+        reach_margin: Plans cover every target with this margin (block units) when they can
+            (:func:`bbrl.search.reach_points`): a target on a block's edge or corner is lost to the
+            smallest placement error, and the closed loop then stacks block after block beside it.
     """
 
     # candidates and reward_field: for the greedy fallback when no plan reaches the targets
@@ -111,6 +121,8 @@ class BeamPolicy(_RowPolicy):
         width: int = 128,
         plan_tolerance: float = 1e-4,
         plan_angle_tolerance_deg: float = 0.01,
+        engine: EngineSettings | None = DEFAULT_SETTINGS,
+        reach_margin: float = REACH_MARGIN,
     ) -> None:
         super().__init__()
         self.tasks = list(tasks)
@@ -118,10 +130,15 @@ class BeamPolicy(_RowPolicy):
         self.width = int(width)
         self.plan_tolerance = float(plan_tolerance)
         self.plan_angle_tolerance_deg = float(plan_angle_tolerance_deg)
+        self.engine = engine
+        self.reach_margin = float(reach_margin)
         self._plans: dict[int, tuple[Block, ...]] = {}
+        self._hopeless: set[int] = set()  # tasks whose last replan found no plan
         self.replans = 0
-        #: How often no plan reached the targets from an observed state (logged each time).
+        #: How often no plan reached the targets from an observed state (logged each time) ...
         self.no_plan = 0
+        #: ... and where: (task name, number of observed blocks), in order.
+        self.no_plan_states: list[tuple[str, int]] = []
 
     def plan(self, task_index: int, state: Assembly, replan: bool = False) -> tuple[Block, ...]:
         """The plan for the task (a whole assembly); made from ``state`` when there is none yet or ``replan``.
@@ -134,13 +151,21 @@ class BeamPolicy(_RowPolicy):
         """
         plan = self._plans.get(task_index)
         if replan or plan is None or len(plan) <= len(state):
-            r = best_plan(state.task, self.physics, width=self.width, start=state)
+            # after a failed replan in this episode, plan again cheaply: no deep reach, no wider beam
+            # (t06, which has no plan, otherwise costs ~20 s per block)
+            hopeless = task_index in self._hopeless and len(state) > 0
+            r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
+                          reach_margin=0.0 if hopeless else self.reach_margin,
+                          max_width=self.width if hopeless else None)  # fmt: skip
+            self._hopeless.discard(task_index)
             if not r.solved:
+                self._hopeless.add(task_index)
                 log.warning(
                     "beam planner: no plan reaches the targets of %s from the observed state with %d blocks; "
                     "falling back to the best immediate reward", state.task.name, len(state),
                 )  # fmt: skip
                 self.no_plan += 1
+                self.no_plan_states.append((state.task.name, len(state)))
                 plan = state.blocks
             else:
                 plan = r.blocks

@@ -20,8 +20,13 @@ Pure numpy/scipy and pymunk, no torch: the benchmark's known solutions come from
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import heapq
+import itertools
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,38 +148,70 @@ def mirror_symmetric(task: Task, actions: ActionSet) -> bool:
     )
 
 
+class Noise(Protocol):
+    """A placement noise model (:class:`bbrl.backend.PlacementNoise`): one seeded draw of a block's error."""
+
+    def apply(self, block: Block, rng: np.random.Generator) -> Block: ...
+
+
 class EngineCheck:
-    """Whether a plan stands in the rigid-body engine (:mod:`bbrl.world`) after every placement, placed exactly.
+    """Whether a plan stands in the rigid-body engine (:mod:`bbrl.world`) after every placement.
 
     The plan's first ``len(start)`` blocks are the start state as given (an observed state, or
-    nothing); each later block is released exactly as planned under the engine's release
-    protocol and settled. The task's obstacles are not in the engine world: they are regions
-    to keep clear, not supports (as in :func:`bbrl.certify.stands`; a t13 keystone that slid
-    onto its obstacle would otherwise count as standing). Settled states are cached by plan
-    prefix, so plans that share a prefix share its settles (a world reset to a settled state continues exactly like the
-    world that settled it).
+    nothing); each later block is released as planned under the engine's release protocol and
+    settled. With ``noise`` and ``draws > 0``, the plan must also stand in at least
+    ``min_fraction`` of ``draws`` open-loop noisy replays (each block released at its planned
+    pose plus one draw; draw ``d`` of block ``k`` comes from the seed ``(seed, d, k)``, so every
+    plan meets the same draws). The task's obstacles are not in the engine world: they are
+    regions to keep clear, not supports (as in :func:`bbrl.certify.stands`; a t13 keystone that
+    slid onto its obstacle would otherwise count as standing). Settled states are cached by
+    draw and plan prefix, so plans that share a prefix share its settles (a world reset to a
+    settled state continues exactly like the world that settled it).
     """
 
-    def __init__(self, settings: EngineSettings, start: tuple[Block, ...] = ()) -> None:
+    def __init__(self, settings: EngineSettings, start: tuple[Block, ...] = (), noise: Noise | None = None,
+                 draws: int = 0, min_fraction: float = 0.9, seed: int = 0) -> None:  # fmt: skip
         self.settings = settings
+        self.noise, self.draws, self.min_fraction, self.seed = noise, int(draws), float(min_fraction), int(seed)
         self._start = len(start)
-        self._settled: dict[tuple[Block, ...], tuple[Block, ...] | None] = {tuple(start): tuple(start)}
+        self._settled: dict[tuple[int, tuple[Block, ...]], tuple[Block, ...] | None] = {}
+        self._root = tuple(start)
         self.placements = 0  #: engine placements run so far (the cost of the checks)
 
+    def stands_exactly(self, blocks: tuple[Block, ...]) -> bool:
+        """Whether every placement after the start state keeps all blocks standing, each placed exactly."""
+        return self._replay(blocks, -1)
+
     def stands(self, blocks: tuple[Block, ...]) -> bool:
-        """Whether every placement after the start state keeps all blocks standing."""
+        """:meth:`stands_exactly`, and in at least ``min_fraction`` of the noisy draws (if any)."""
+        if not self.stands_exactly(blocks):
+            return False
+        if self.noise is None or self.draws <= 0:
+            return True
+        need = int(np.ceil(self.min_fraction * self.draws - 1e-9))
+        standing = 0
+        for d in range(self.draws):
+            standing += self._replay(blocks, d)
+            if standing >= need or standing + self.draws - d - 1 < need:
+                break
+        return standing >= need
+
+    def _replay(self, blocks: tuple[Block, ...], draw: int) -> bool:
         k = len(blocks)
-        while k > self._start and blocks[:k] not in self._settled:
+        while k > self._start and (draw, blocks[:k]) not in self._settled:
             k -= 1
-        settled = self._settled.get(blocks[:k])
+        settled = self._root if k <= self._start else self._settled[(draw, blocks[:k])]
         if settled is None:
             return False
         world = World(self.settings)
         world.reset(settled)
-        for j in range(k, len(blocks)):
+        for j in range(max(k, self._start), len(blocks)):
             self.placements += 1
-            fell = world.place(blocks[j]).collapsed
-            self._settled[blocks[: j + 1]] = None if fell else world.blocks
+            noisy = None
+            if draw >= 0 and self.noise is not None:
+                noisy = self.noise.apply(blocks[j], np.random.default_rng((self.seed, draw, j)))
+            fell = world.place(blocks[j], noisy).collapsed
+            self._settled[(draw, blocks[: j + 1])] = None if fell else world.blocks
             if fell:
                 return False
         return True
@@ -207,21 +244,68 @@ def _preferred(best: _Plan | None, new: _Plan, margin_gain: float) -> _Plan:
     return new if new.margin >= best.margin + margin_gain else best
 
 
+def _by_margin(solving: list[_Node], path_margin: _PathMargins, start: int) -> Iterator[tuple[int, float]]:
+    """The solving states' indices with their path margins, largest margin first (ties: enumeration order).
+
+    Lazily, by bound: a state's path margin is at most its parent's, so states are admitted in
+    order of their parent's path margin and each final margin (one LP) is computed only while
+    it could still come first: the order is the same as computing them all.
+    """
+    bounds = np.array([path_margin(s.blocks[:-1], start) for s in solving])
+    order = iter(np.argsort(-bounds, kind="stable").tolist())
+    heap: list[tuple[float, int]] = []
+    upcoming = next(order, None)
+    while upcoming is not None or heap:
+        while upcoming is not None and (not heap or bounds[upcoming] >= -heap[0][0]):
+            heapq.heappush(heap, (-path_margin(solving[upcoming].blocks, start), upcoming))
+            upcoming = next(order, None)
+        m, i = heapq.heappop(heap)
+        yield i, -m
+
+
 def _pick(solving: list[_Node], path_margin: _PathMargins, start: int, engine: EngineCheck | None,
           max_checks: int) -> _Plan:  # fmt: skip
     """The solving state of largest path margin (ties: enumeration order) that stands in the engine.
 
     At most ``max_checks`` of them, in margin order, are replayed in the engine; when none
-    stands, the one of largest margin is returned with ``stands=False``.
+    stands, the first in that order that stands when placed exactly (else the first) is
+    returned with ``stands=False``.
     """
-    margins = np.array([path_margin(s.blocks, start) for s in solving])
-    order = np.argsort(-margins, kind="stable")
+    ranked = _by_margin(solving, path_margin, start)
     if engine is None:
-        return _Plan(solving[order[0]].blocks, float(margins[order[0]]), None)
-    for i in order[:max_checks]:
+        i, m = next(ranked)
+        return _Plan(solving[i].blocks, m, None)
+    checked = []
+    for i, m in itertools.islice(ranked, max_checks):
         if engine.stands(solving[i].blocks):
-            return _Plan(solving[i].blocks, float(margins[i]), True)
-    return _Plan(solving[order[0]].blocks, float(margins[order[0]]), False)
+            return _Plan(solving[i].blocks, m, True)
+        checked.append((i, m))
+    # none stands (under noise): the first that at least stands when placed exactly, else the first
+    exact = [(i, m) for i, m in checked if engine.stands_exactly(solving[i].blocks)]
+    i, m = (exact or checked)[0]
+    return _Plan(solving[i].blocks, m, False)
+
+
+#: Directions of the points around a target that a deep reach must cover too (``reach_margin``).
+_RING = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], 1)
+
+
+def reach_points(targets: Array, reach_margin: float) -> Array:
+    """The points that must be covered for the targets ``(T, 2)`` to count as reached: ``(T, P, 2)``.
+
+    ``P = 1`` (the target itself) when ``reach_margin`` is 0; otherwise the target and eight
+    points around it at that distance, so that a target on an edge or a corner of the
+    structure, which the smallest placement error uncovers, does not count.
+    """
+    if reach_margin <= 0:
+        return targets[:, None, :]
+    return np.concatenate([targets[:, None, :], targets[:, None, :] + reach_margin * _RING[None]], 1)
+
+
+def _target_distances(points: Array, polygons: Array) -> Array:
+    """Distance of every reach point ``(T, P, 2)`` to the polygons ``(k, v, 2)``, the smallest over them: ``(T, P)``."""
+    t, p = points.shape[:2]
+    return point_polygon_distance(points.reshape(-1, 2), polygons).min(0).reshape(t, p)
 
 
 def beam_search(
@@ -235,6 +319,7 @@ def beam_search(
     margin_gain: float = 0.05,
     engine: EngineCheck | None = None,
     max_checks: int = 16,
+    reach_margin: float = 0.0,
 ) -> SearchResult:
     """Fewest-blocks beam search from ``start`` (default: the empty assembly), robust along the way.
 
@@ -254,20 +339,21 @@ def beam_search(
     depth limit), then for up to ``extra_blocks`` more depths, and takes a longer plan only
     if it stands where the shorter does not, or its smallest margin is larger by at least
     ``margin_gain``: one block more may buy a structure that never passes through a fragile
-    state.
+    state. With ``reach_margin > 0`` a target is reached only when the structure also covers
+    the points around it at that distance (:func:`reach_points`).
     """
     cap = max(2, width // 8) if per_parent is None else per_parent
     t0 = time.perf_counter()
-    targets = task.target_array
+    points = reach_points(task.target_array, reach_margin)
     limit = task.max_blocks if max_blocks is None else max_blocks
     root = Assembly(task) if start is None else start
     path_margin = _PathMargins(task, physics)
-    if root.solved(physics.contact.tol):
+    dist0 = points[..., 1].copy()  # distance to the floor
+    if len(root):
+        dist0 = np.minimum(dist0, _target_distances(points, root.polygons))
+    if len(root) and (dist0 <= geo.EXACT_TOL).all():
         return SearchResult(task.name, True, root.blocks, root.stability(physics).margin, 0, 0.0, width,
                             None if engine is None else True, len(root))  # fmt: skip
-    dist0 = targets[:, 1].copy()  # distance to the floor
-    if len(root):
-        dist0 = np.minimum(dist0, point_polygon_distance(targets, root.polygons).min(0))
     key0 = _state_key(root.blocks)
     mirror0 = _state_key(root.blocks, mirror=True)
     symmetric = mirror0 == key0 and mirror_symmetric(task, physics.actions)
@@ -277,12 +363,12 @@ def beam_search(
     fewest = 0
     extra_left = extra_blocks
     for _depth in range(limit - len(root)):
-        children, solving = _expand(beam, task, physics, cap)
+        children, solving = _expand(beam, task, physics, cap, points)
         expanded += len(beam)
         if solving:
             pick = _pick(solving, path_margin, len(root), engine, max_checks)
-            if not fewest or (pick.stands and not (best and best.stands)):
-                fewest = len(pick.blocks)
+            if best is None or (pick.stands and not best.stands):
+                fewest = len(pick.blocks)  # the fewest blocks of a plan as acceptable as the best
             best = _preferred(best, pick, margin_gain)
         if best is not None and best.stands is not False:
             if extra_left <= 0:
@@ -298,16 +384,17 @@ def beam_search(
     return SearchResult(task.name, True, best.blocks, best.margin, expanded, seconds, width, best.stands, fewest)
 
 
-def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
+def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int, points: Array
             ) -> tuple[list[tuple[float, int, _Node]], list[_Node]]:  # fmt: skip
     """Children of every beam state, ranked by score (with enumeration order), and the solving ones.
 
-    Children are ranked by (targets reached, then the summed distance from each unreached
+    Children are ranked by (targets reached, then the distance from the nearest unreached
     target to the structure, then a small pull towards unreached targets); at most ``cap``
-    unsolved children per parent are kept, duplicates (and mirror images) dropped.
+    unsolved children per parent are kept, duplicates (and mirror images) dropped. A target's
+    distance is that of its farthest reach point (:func:`reach_points`).
     """
-    targets = task.target_array
     obstacles = task.obstacle_polygons
+    n_targets, n_points = points.shape[:2]
     children: list[tuple[float, int, _Node]] = []
     seen: set[frozenset] = set()
     solving: list[_Node] = []
@@ -315,24 +402,24 @@ def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
         c = feasible_placements(node.polygons, task.shapes, obstacles, physics.actions, physics.contact).candidates
         if len(c) == 0:
             continue
-        d_new = point_polygon_distance(targets, c.polygon)  # (K, T)
-        d_child = np.minimum(node.dist[None, :], d_new)
-        reached = d_child <= geo.EXACT_TOL
+        d_new = point_polygon_distance(points.reshape(-1, 2), c.polygon).reshape(-1, n_targets, n_points)
+        d_child = np.minimum(node.dist[None], d_new)  # (K, T, P)
+        reached = (d_child <= geo.EXACT_TOL).all(2)  # (K, T)
         n_reached = reached.sum(1)
         # One target at a time: the distance to the nearest unreached one. A summed distance
         # ranks every split of the blocks between far-apart targets alike, and the beam fills
         # with products of a few partial structures per target (t07, t14 failed that way).
-        h = np.where(reached, np.inf, d_child).min(1)
+        h = np.where(reached, np.inf, d_child.max(2)).min(1)
         h = np.where(np.isfinite(h), h, 0.0)
         # Tie-break towards blocks near an unreached target (a far block adds nothing).
-        unreached = node.dist > geo.EXACT_TOL
-        near = d_new[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
+        unreached = ~(node.dist <= geo.EXACT_TOL).all(1)
+        near = d_new.max(2)[:, unreached].min(1) if unreached.any() else np.zeros(len(c))
         score = -1000.0 * n_reached + h + 0.01 * near
         taken = 0
         keys = _polygon_keys(c.shape, c.polygon)
         mirrors = _polygon_keys(c.shape, c.polygon * _MIRROR) if node.mirror is not None else None
         for i in np.argsort(score, kind="stable"):
-            if taken >= cap and n_reached[i] < len(targets):
+            if taken >= cap and n_reached[i] < n_targets:
                 break
             key = node.key | {keys[i]}
             if key in seen:
@@ -344,7 +431,7 @@ def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
                 seen.add(mirror)
             polygons = np.concatenate([node.polygons, c.polygon[i : i + 1]])
             child = _Node((*node.blocks, c.placement(int(i)).block), polygons, key, mirror, d_child[i])
-            if n_reached[i] == len(targets):
+            if n_reached[i] == n_targets:
                 solving.append(child)
                 continue  # a solved state is an end, not a parent
             children.append((float(score[i]), len(children), child))
@@ -353,16 +440,26 @@ def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int
 
 
 def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | None = None,
-                  engine: EngineCheck | None = None) -> SearchResult:  # fmt: skip
-    """Greedy rollout on the reward: always the placement with the largest ``⟨φ(S, A), w(T)⟩`` (field cost + reach)."""
+                  engine: EngineCheck | None = None, reach_margin: float = 0.0) -> SearchResult:  # fmt: skip
+    """Greedy rollout on the reward: always the placement with the largest ``⟨φ(S, A), w(T)⟩`` (field cost + reach).
+
+    It ends when every target is reached (with ``reach_margin``, as in :func:`beam_search`).
+    """
     from bbrl import features
 
     t0 = time.perf_counter()
     spec = features.FeatureSpec()
     field = features.reward_field(task, spec)
     state = Assembly(task) if start is None else start
+    points = reach_points(task.target_array, reach_margin)
+
+    def done(a: Assembly) -> bool:
+        if reach_margin <= 0:
+            return a.solved(physics.contact.tol)
+        return len(a) > 0 and bool((_target_distances(points, a.polygons) <= geo.EXACT_TOL).all())
+
     expanded = 0
-    while not state.solved(physics.contact.tol) and len(state) < task.max_blocks:
+    while not done(state) and len(state) < task.max_blocks:
         c = state.feasible(physics).candidates
         expanded += 1
         if len(c) == 0:
@@ -371,7 +468,7 @@ def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | No
         reach = geo.contains_points(c.polygon, missing).sum(1) if len(missing) else np.zeros(len(c))
         r = features.rewards(features.rasterize(c.polygon, spec), field, reach)
         state = state.add(c.placement(int(np.argmax(r))).block)
-    solved = state.solved(physics.contact.tol)
+    solved = done(state)
     margin = _PathMargins(task, physics)(state.blocks, 0 if start is None else len(start)) if solved else 0.0
     stands = engine.stands(state.blocks) if solved and engine is not None else None
     return SearchResult(task.name, solved, state.blocks if solved else (), margin, expanded,
@@ -385,6 +482,10 @@ def best_plan(
     start: Assembly | None = None,
     engine: EngineSettings | None = DEFAULT_SETTINGS,
     max_width: int | None = None,
+    reach_margin: float = 0.0,
+    noise: Noise | None = None,
+    draws: int = 0,
+    min_fraction: float = 0.9,
 ) -> SearchResult:
     """The best plan of three searches: standing in the engine, fewest blocks, unless one more buys margin.
 
@@ -394,19 +495,31 @@ def best_plan(
     ``engine`` (the default), every plan is replayed in the rigid-body engine and one that
     stands after every placement wins over one that does not. When no search finds a
     standing plan, the beams run again twice as wide, up to ``max_width`` (default ``2 width``).
+    With ``reach_margin`` every target must be covered with that margin
+    (:func:`reach_points`; no wider beam); when no plan does, the searches run again without it. With
+    ``noise`` and ``draws``, a standing plan must also stand in ``min_fraction`` of that many
+    open-loop noisy replays (:class:`EngineCheck`).
     """
-    check = None if engine is None else EngineCheck(engine, () if start is None else start.blocks)
-    greedy = greedy_reward(task, physics, start=start, engine=check)
+    check = None
+    if engine is not None:
+        check = EngineCheck(engine, () if start is None else start.blocks, noise, draws, min_fraction)
+    greedy = greedy_reward(task, physics, start=start, engine=check, reach_margin=reach_margin)
     runs: list[SearchResult] = []
-    w, top = width, 2 * width if max_width is None else max_width
+    # a wider beam for a deep reach would double the cost on tasks that have none (t06, t11)
+    w, top = width, width if reach_margin > 0 else 2 * width if max_width is None else max_width
     while True:
-        runs += [beam_search(task, physics, width=w, start=start, engine=check),
-                 beam_search(task, physics, width=w, per_parent=w, start=start, engine=check)]  # fmt: skip
+        runs += [beam_search(task, physics, width=w, start=start, engine=check, reach_margin=reach_margin),
+                 beam_search(task, physics, width=w, per_parent=w, start=start, engine=check,
+                             reach_margin=reach_margin)]  # fmt: skip
         if any(r.solved and r.stands is not False for r in [*runs, greedy]) or 2 * w > top:
             break
         w *= 2
     runs.append(greedy)
     best = _most_robust(runs)
+    if not best.solved and reach_margin > 0:
+        shallow = best_plan(task, physics, width, start, engine, max_width, 0.0, noise, draws, min_fraction)
+        return dataclasses.replace(shallow, expanded=shallow.expanded + sum(r.expanded for r in runs),
+                                   seconds=shallow.seconds + sum(r.seconds for r in runs))  # fmt: skip
     return SearchResult(best.task, best.solved, best.blocks, best.margin, sum(r.expanded for r in runs),
                         sum(r.seconds for r in runs), w, best.stands, best.fewest)  # fmt: skip
 

@@ -64,8 +64,25 @@ def run_overrides(seed: int, beam_width: int, noise_xz: float, noise_theta_deg: 
     ]  # fmt: skip
 
 
+class _NoPlanLog(logging.Handler):
+    """Collects the beam planner's "no plan from the observed state" warnings (:class:`bbrl.planners.BeamPolicy`)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.events: list[dict[str, object]] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.getMessage().startswith("beam planner: no plan") and len(record.args or ()) >= 2:
+            task, blocks = record.args[:2]  # type: ignore[index]
+            self.events.append({"task": str(task), "observed_blocks": int(blocks)})
+
+
 def run_one(variant: str, seed: int, args: argparse.Namespace) -> dict[str, object]:
-    """One deploy run; returns its summary (and copies it to ``args.out``)."""
+    """One deploy run; returns its summary (and copies it to ``args.out``).
+
+    The summary gets ``no_plan``: every time the beam planner found no plan from an observed
+    state (task, observed blocks), so a greedy fallback is never silent.
+    """
     checkpoint = None
     if variant == "learned":
         if not args.checkpoints:
@@ -77,8 +94,17 @@ def run_one(variant: str, seed: int, args: argparse.Namespace) -> dict[str, obje
         cfg = compose("deploy", overrides=overrides)
     run_dir = args.runs / variant / f"seed{seed}"
     t0 = time.perf_counter()
-    summary = deploy(cfg, run_dir)
+    no_plan = _NoPlanLog()
+    planner_log = logging.getLogger("bbrl.planners")
+    if planner_log.getEffectiveLevel() > logging.WARNING:
+        planner_log.setLevel(logging.WARNING)
+    planner_log.addHandler(no_plan)
+    try:
+        summary = deploy(cfg, run_dir)
+    finally:
+        planner_log.removeHandler(no_plan)
     summary["seconds"] = round(time.perf_counter() - t0, 1)
+    summary["no_plan"] = no_plan.events
     summary["command"] = "python -m bbrl.deploy " + " ".join(overrides)
     target = args.out / f"{variant}_seed{seed}_summary.json"
     target.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
@@ -129,7 +155,7 @@ def aggregate(runs: dict[str, dict[int, dict[str, object]]]) -> dict[str, object
                     k: by_seed[s]["totals"][k]
                     for k in ("tasks_solved", "tasks", "avg_offset", "max_offset", "n_offsets", "outcomes")
                 }  # fmt: skip
-                | {"seconds": by_seed[s].get("seconds")}
+                | {"seconds": by_seed[s].get("seconds"), "no_plan": by_seed[s].get("no_plan")}
                 for s in seeds
             },
             "totals": {
@@ -196,17 +222,22 @@ def readme(agg: dict[str, object], args: argparse.Namespace) -> str:
               "A aborted (no clear approach for the gripper, or the pick failed); "
               "D dead end (no feasible placement left); M max blocks (the block budget ran out; the beam planner "
               "found no plan from the observed state, said so, and fell back to its greedy choice); E error.", "",
-              "| variant | seed | tasks solved | avg offset | max offset | measured placements | outcomes | s |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+              "| variant | seed | tasks solved | avg offset | max offset | measured placements | outcomes | "
+              "no plan from an observed state | s |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for v in variants:
         for s, e in agg[v]["per_seed"].items():
             outcomes = ", ".join(f"{k} {n}" for k, n in e["outcomes"].items())
+            events = e.get("no_plan")
+            no_plan = "–" if events is None else (", ".join(f"{x['task'][:3]}@{x['observed_blocks']}"
+                                                            for x in events) or "none")  # fmt: skip
             lines.append(f"| {v} | {s} | {e['tasks_solved']}/{e['tasks']} | {f(e['avg_offset'])} | "
-                         f"{f(e['max_offset'])} | {e['n_offsets']} | {outcomes} | {e['seconds']} |")  # fmt: skip
+                         f"{f(e['max_offset'])} | {e['n_offsets']} | {outcomes} | {no_plan} | "
+                         f"{e['seconds']} |")  # fmt: skip
         tot = agg[v]["totals"]
         lines.append(f"| {v} | all | {tot['mean_tasks_solved']:.2f}/{tot['tasks']} mean; "
                      f"{tot['tasks_solved_in_any_seed']}/{tot['tasks']} in any seed | {f(tot['avg_offset'])} | "
-                     f"{f(tot['max_offset'])} | {tot['n_offsets']} | | |")  # fmt: skip
+                     f"{f(tot['max_offset'])} | {tot['n_offsets']} | | | |")  # fmt: skip
     lines += ["", f"Paper (real robot, learned policy): {PAPER_SOLVED}/15 tasks solved, 10 at the first attempt; "
               "offsets 0.01–0.04 average, 0.09 maximum.", ""]  # fmt: skip
     return "\n".join(lines)
@@ -226,6 +257,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.ERROR, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     logging.getLogger("bbrl.deploy").setLevel(logging.INFO)
+    logging.getLogger("bbrl.planners").setLevel(logging.WARNING)  # "no plan from the observed state" is said
     args.out.mkdir(parents=True, exist_ok=True)
     runs: dict[str, dict[int, dict[str, object]]] = {}
     with progress_bar(len(args.variants) * len(args.seeds), "closed loop", unit="run") as bar:

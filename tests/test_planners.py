@@ -7,6 +7,7 @@ from tensordict import TensorDict
 
 from bbrl.assembly import Physics
 from bbrl.backend import SimBackend
+from bbrl.config import physics_preset
 from bbrl.env import AssemblyEnv
 from bbrl.geometry import Block, Pose
 from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
@@ -66,3 +67,16 @@ def test_beam_policy_replans_from_the_observed_state_under_placement_noise():
     executed = np.array([[p["x"], p["z"]] for p in r.placements])
     commanded = np.array([[s.commanded["x"], s.commanded["z"]] for s in r.steps])
     assert not np.allclose(executed, commanded)
+
+
+def test_beam_policy_says_when_it_finds_no_plan_and_records_where(caplog):
+    # t06 has no plan under the robust default (tests/test_benchmark.py): the policy must say so at every
+    # replan, not fall back to the greedy choice silently
+    task = TASKS["t06_counterweight"]
+    env = AssemblyEnv([task], physics=physics_preset("robust"))
+    pol = BeamPolicy([task], physics_preset("robust"), width=4)
+    with caplog.at_level("WARNING", logger="bbrl.planners"):
+        r = run_episode(env, pol, 0, max_steps=2)
+    assert not r.solved and pol.no_plan == 2
+    assert pol.no_plan_states == [("t06_counterweight", 0), ("t06_counterweight", 1)]
+    assert sum("no plan reaches the targets of t06_counterweight" in m for m in caplog.messages) == 2

@@ -8,7 +8,15 @@ from bbrl.certify import stands
 from bbrl.config import physics_preset
 from bbrl.geometry import Block, Pose
 from bbrl.placements import ActionSet
-from bbrl.search import EngineCheck, SearchResult, _most_robust, beam_search, best_plan, mirror_symmetric
+from bbrl.search import (
+    EngineCheck,
+    SearchResult,
+    _most_robust,
+    beam_search,
+    best_plan,
+    mirror_symmetric,
+    reach_points,
+)
 from bbrl.tasks import Obstacle, Task, task_by_name
 from bbrl.world import DEFAULT_SETTINGS
 
@@ -69,3 +77,33 @@ def test_without_the_engine_check_a_t13_plan_that_falls_can_win():
     checked = beam_search(task, ROBUST, width=128, engine=EngineCheck(DEFAULT_SETTINGS))
     assert plain.stands is None and checked.stands is True
     assert not stands(plain.blocks, DEFAULT_SETTINGS)[0] and stands(checked.blocks, DEFAULT_SETTINGS)[0]
+
+
+def test_a_deep_reach_covers_the_points_around_the_target_and_a_shallow_one_may_not():
+    import shapely
+
+    task = Task("top face", targets=((0.0, 2.0),))  # exactly on the top face of a two-square column
+    shallow = beam_search(task, ROBUST, width=16)
+    deep = beam_search(task, ROBUST, width=16, reach_margin=0.1)
+    assert shallow.solved and deep.solved
+    assert reach_points(task.target_array, 0.0).shape == (1, 1, 2)
+    assert reach_points(task.target_array, 0.1).shape == (1, 9, 2)
+
+    def covered(r):  # independent truth: the disc of radius r around the target inside the union of blocks
+        union = shapely.union_all([shapely.Polygon(b.polygon) for b in deep.blocks])
+        return union.buffer(1e-6).covers(shapely.Point(task.targets[0]).buffer(r, 8))
+
+    assert covered(0.09)
+    assert len(deep.blocks) >= len(shallow.blocks)
+
+
+def test_noisy_engine_check_fails_a_plan_that_stands_exactly_but_falls_under_noise():
+    from bbrl.certify import PAPER_NOISE
+    from bbrl.tasks import load_known_solutions
+
+    plan = tuple(load_known_solutions()["t11_hook"])  # stands exactly; about two thirds of noisy draws stand
+    exact = EngineCheck(DEFAULT_SETTINGS)
+    strict = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=20, min_fraction=0.95)
+    lenient = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=20, min_fraction=0.2)
+    assert exact.stands(plan) and strict.stands_exactly(plan)
+    assert not strict.stands(plan) and lenient.stands(plan)
