@@ -122,3 +122,25 @@ def test_penetration_at_the_tolerance_is_decided_as_by_the_general_path(depth, o
     else:
         contact = ContactModel(tol=max(1e-6, 2 * depth)) if depth > 1e-5 else ContactModel()
         assert_identical(fast.system(polys, contact), general(polys, contact))
+
+
+def regular(k, x, z0, size=0.6):
+    """A regular k-gon with its bottom face on the line z = z0, counter-clockwise."""
+    t = -np.pi / 2 - np.pi / k + 2 * np.pi * np.arange(k) / k  # vertex angles: the bottom face horizontal
+    r = size / (2 * np.sin(np.pi / k))
+    pts = np.stack([x + r * np.cos(t), r * np.sin(t)], 1)
+    return pts - [0.0, pts[:, 1].min() - z0]
+
+
+@pytest.mark.parametrize("k", [3, 5, 6, 7])
+def test_other_vertex_counts_equal_the_general_path_entry_for_entry(k):
+    # sums over a polygon's vertices are taken one after the other in both paths (up to 7 vertices)
+    rng = np.random.default_rng(k)
+    for _ in range(10):
+        base = [regular(k, x, 0.0) for x in (-2.0, 0.0, 2.0)]
+        top = float(max(p[:, 1].max() for p in base[1:2]))
+        polys = [*base, regular(k, float(rng.uniform(-0.2, 0.2)), top)] if k % 2 == 0 else base
+        for contact in MODELS:
+            system = fast.system(polys, contact)
+            assert system is not None
+            assert_identical(system, general(polys, contact))

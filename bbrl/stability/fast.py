@@ -12,14 +12,15 @@ contiguous row per quantity: every vertex, face or face pair of the assembly), a
   next row), with the area centroids, the convexity test and the bounding boxes from the same
   rows (sums and extrema over vertices run over rows; numpy is slow along short axes);
 * for all pairs whose bounding boxes come within ``tol``, both ends of every face of ``b``
-  measured along and across every face of ``a`` (``(2, v, v, pairs)``): the separating-axis
-  overlap test and the flush contacts both read them;
-* ``A`` written by one scatter of all interfaces' ``3 x 4`` blocks.
+  measured across and along every face of ``a``, one column per face pair (pair by pair, as the
+  general path orders its contacts): the separating-axis overlap test and the flush contacts
+  both read them;
+* ``A`` written by one scatter of every interface's ``3 x 4`` block on each of its two blocks.
 
 It returns None wherever the general path (:mod:`.check`) has something to say (an error,
 vertices to merge, mixed vertex counts, an inset, 8 or more vertices: numpy sums those in
-another order) and that path decides; a touching pair that
-the axes of its first polygon do not clearly separate goes to the general overlap test.
+another order), and that path decides. A touching pair that the axes of its first polygon do
+not clearly separate goes to the general overlap test.
 """
 
 from __future__ import annotations
