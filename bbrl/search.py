@@ -548,6 +548,9 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m bbrl.search [--width W] [--tasks t01 t02 …] [--write]``: solve benchmark tasks."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--max-width", type=int, default=None,
+                    help="when no plan stands, search again twice as wide up to this width (default: --width, "
+                         "no second search; every solvable task solves at 128, t06 has no plan)")  # fmt: skip
     ap.add_argument("--tasks", nargs="*", default=None, help="task names or number prefixes (default: all 15)")
     ap.add_argument("--write", action="store_true", help=f"store the solutions in {KNOWN_SOLUTIONS}")
     ap.add_argument(
@@ -574,7 +577,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with progress_bar(len(tasks), "search", unit="task") as bar:
         for task in tasks:
-            r = best_plan(task, physics, width=args.width, engine=engine)
+            r = best_plan(task, physics, width=args.width, engine=engine, max_width=args.max_width or args.width)
             results[task.name] = r.as_dict()
             stands = "-" if r.stands is None else "yes" if r.stands else "no"
             bar.write(f"{task.name:28s} {r.solved!s:>6s} {len(r.blocks):6d} {r.margin:7.3f} {stands:>6s} "
