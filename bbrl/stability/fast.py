@@ -97,11 +97,11 @@ def _validated(polygons: list | tuple | np.ndarray) -> tuple[Array, Array, float
         return None
     if arr.ndim != 3 or not 3 <= arr.shape[1] <= MAX_VERTICES or arr.shape[2] != 2:
         return None
-    scale = float(np.abs(arr).max())  # NaN or infinity anywhere makes it so
+    scale = float(np.maximum.reduce(np.abs(arr), None))  # NaN or infinity anywhere makes it so
     if not math.isfinite(scale):
         return None
     area = geo.polygon_dot_areas(arr)
-    if not area.min() > 1e-12:  # some polygon clockwise or of zero area (one test for the common case)
+    if not np.minimum.reduce(area) > 1e-12:  # some polygon clockwise or of zero area (one test for the common case)
         if (np.abs(area) <= 1e-12).any():
             return None
         arr = np.where((area < 0)[:, None, None], arr[:, ::-1], arr)
@@ -121,7 +121,7 @@ def _faces(arr: Array) -> tuple[Array, Array, Array] | None:
     pts[:, v:] = pts[:, :2]
     edge = pts[:, 1:] - pts[:, :-1]  # edges 0 .. v
     turn = edge[:, :v] * edge[::-1, 1:]  # (e_x e'_z, e_z e'_x) of each edge e and the next e'
-    if np.count_nonzero(turn[0] - turn[1] <= STRAIGHT):
+    if np.logical_or.reduce(turn[0] - turn[1] <= STRAIGHT, None):
         return None
     table = np.empty((7, v + 1, n))
     table[_X : _Z + 1] = pts[:, : v + 1]
@@ -135,7 +135,7 @@ def _faces(arr: Array) -> tuple[Array, Array, Array] | None:
     cross = here * after[::-1]  # (x z', z x')
     cross = np.subtract(cross[0], cross[1], out=sums[0])
     np.multiply(here + after, cross, out=sums[1:])
-    sums = sums.sum(1)  # over the vertices, one after the other
+    sums = np.add.reduce(sums, 1)  # over the vertices, one after the other
     return table, pts, sums[1:] / (6.0 * (0.5 * sums[0]))
 
 
@@ -146,11 +146,11 @@ def _near_pairs(pts: Array, tol: float, upper: NDArray[np.bool_]) -> tuple[NDArr
     """
     v = pts.shape[1] - 2
     lo, hi = np.minimum.reduce(pts[:, :v], 1), np.maximum.reduce(pts[:, :v], 1)  # (2, n)
-    if lo[1].min() < -tol:
+    if np.minimum.reduce(lo[1]) < -tol:
         return None
     d = lo[:, None, :] - hi[:, :, None]  # (2, n, n): lo_j - hi_i along x, z
     d = np.maximum(d, d.transpose(0, 2, 1))
-    return np.nonzero((np.maximum(d[0], d[1]) <= tol + geo._BOX_SLACK) & upper)
+    return ((np.maximum(d[0], d[1]) <= tol + geo._BOX_SLACK) & upper).nonzero()
 
 
 def _floor_faces(table: Array, pts: Array, tol: float, cos_tol: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -158,7 +158,7 @@ def _floor_faces(table: Array, pts: Array, tol: float, cos_tol: float) -> tuple[
     v, n = table.shape[1] - 1, table.shape[2]
     z = np.abs(pts[1, : v + 1])
     down = (table[_NZ, :v] <= -cos_tol) & (np.maximum(z[:v], z[1:]) <= tol)
-    k, f = np.nonzero(down.T)  # polygon by polygon, as the general path orders them
+    k, f = down.T.nonzero()  # polygon by polygon, as the general path orders them
     return k, f * n + k
 
 
@@ -192,9 +192,9 @@ def _flush_faces(
     across = ends * fa[_NX : _NZ + 1]
     dist = np.add(across[:, 0], across[:, 1], out=rows[_SEG : _SEG + 2])  # (end, ...): along a's normal
     # the separating axes of a clear -tol by the margin: apart; the rest by the general path's own test
-    gap = dist[0].reshape(n_pairs, v, v).min(2).max(1)
-    if np.count_nonzero(gap < margin - tol):
-        doubt = np.flatnonzero(gap < margin - tol)
+    doubt = np.maximum.reduce(np.minimum.reduce(dist[0].reshape(n_pairs, v, v), 2), 1) < margin - tol
+    if np.logical_or.reduce(doubt):
+        doubt = doubt.nonzero()[0]
         if not geo.separation_exceeds(arr, arr, i[doubt], j[doubt], -tol, False).all():
             return None
     along = ends * fa[_TX : _TZ + 1]
@@ -204,7 +204,7 @@ def _flush_faces(
     lo = np.maximum(np.minimum(pos[0], pos[1]), 0.0, out=rows[_SEG + 2])
     hi = np.minimum(np.maximum(pos[0], pos[1]), fa[_LEN], out=rows[_SEG + 3])
     keep = (dot[0] + dot[1] <= -cos_tol) & flat[0] & flat[1] & (hi - lo > MIN_LENGTH)
-    q = np.flatnonzero(keep)
+    q = keep.nonzero()[0]
     return q // (v * v), rows.take(q, axis=1)
 
 
@@ -295,8 +295,9 @@ def system(polygons: object, contact: ContactModel) -> EquilibriumSystem | None:
         A = np.zeros((3 * n, 0))
     loads = np.zeros((2, n, 3))  # w: the weights in the vertical-force rows; h: in the horizontal ones
     loads[0, :, 1] = loads[1, :, 0] = contact.density * areas
-    a = np.full(m, -1, np.int64)
+    a = np.empty(m, np.int64)
+    a[:kf] = -1
     a[kf:] = touched[m:]
     ifaces = Interfaces(a, touched[:m], rows[0:2].T, rows[2:4].T, normal)
-    unsupported = bool(np.count_nonzero(np.bincount(touched, minlength=n)) < n)
+    unsupported = not np.logical_and.reduce(np.bincount(touched, minlength=n) > 0)
     return EquilibriumSystem(A, loads[0].reshape(-1), loads[1].reshape(-1), ifaces, unsupported=unsupported)

@@ -97,7 +97,7 @@ def feasible_point(A: Array, w: Array) -> tuple[str, float, Array | None]:
     res = math.sqrt(float(r.dot(r))) / scale
     if not math.isfinite(res):
         return _feasibility_lp(A, w)
-    if res <= RTOL and (x >= 0).all():
+    if res <= RTOL and np.logical_and.reduce(x >= 0):  # (the ufunc: no Python-level wrapper)
         return STABLE, res, x
     g = A.T @ r
     tol = KKT_RTOL * scale * (float(np.abs(A).max()) or 1.0) * A.shape[0]
