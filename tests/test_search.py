@@ -55,7 +55,7 @@ def test_one_block_more_than_the_fewest_any_search_found_and_never_two():
     assert len(_most_robust([_result(4, 0.5, 4, stands=False), _result(6, 0.1, 6)]).blocks) == 6
 
 
-@pytest.mark.parametrize("name", ["t07_twin_towers", "t12_high_arch", "t13_keystone"])
+@pytest.mark.parametrize("name", ["t07_twin_towers", "t12_high_arch"])  # t13: the test below
 def test_beam_planner_solves_hard_tasks_with_plans_that_stand_in_the_engine_at_every_step(name):
     task = task_by_name(name)
     r = best_plan(task, ROBUST, width=128)
