@@ -17,6 +17,13 @@ solution's value back to that step.
 ``python -m bbrl.probe POLICY [--tasks t04_bridge t09_arch] [OVERRIDE ...]``: ``POLICY`` is a
 ``policy.pt``, a training checkpoint or a run directory (:func:`bbrl.policy.load_policy`);
 the env comes from the training config with the Hydra overrides.
+
+**Retention** (``--retain K [--copies N]``, a training checkpoint only): does the learner keep a
+solution it has seen? The run's learner is restored (network, target, optimiser, replay), the
+task's stored plan is run once in the env as an exploring rollout would have been (each action
+marked as not the greedy one where it is not) and stored ``N`` times, then ``K`` policy
+iterations of the run's own update (:func:`bbrl.train.update`) follow, with the probe after each:
+a learner that retains what it saw brings ``G − Q(sol)`` to about 0 and every rank to 0.
 """
 
 from __future__ import annotations
@@ -91,6 +98,58 @@ def probe(env: AssemblyEnv, policy: SuccessorFeaturePolicy, task_index: int, sol
     return steps, solved
 
 
+class _Scripted:
+    """Plays a stored plan through ``policy`` (which still writes its greedy choice and Q values)."""
+
+    def __init__(self, policy: SuccessorFeaturePolicy, plan: list[Block]) -> None:
+        self.policy, self.plan, self.t = policy, plan, 0
+
+    def __call__(self, td: TensorDict) -> TensorDict:
+        self.policy(td)
+        td["action"] = torch.tensor(_candidate_of(td, self.plan[self.t]))
+        self.t += 1
+        return td
+
+
+def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1) -> list[tuple[int, list[ProbeStep]]]:
+    """Probe, store the plan ``copies`` times, then probe after each of ``iterations`` policy iterations.
+
+    Returns ``(Adam steps so far, probe)`` pairs, the first before any update.
+    """
+    from omegaconf import OmegaConf
+
+    from bbrl import config
+    from bbrl.rollout import run_episode
+    from bbrl.tasks import load_known_solutions
+    from bbrl.train import Timers, make_learner, restore_learner, update
+
+    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if not isinstance(ckpt, dict) or "replay" not in ckpt or "config" not in ckpt:
+        raise ValueError(f"{checkpoint}: --retain needs a training checkpoint (checkpoints/last.pt), not a policy file")
+    cfg = OmegaConf.create(ckpt["config"])
+    env = config.env_from(cfg)
+    a = cfg.agent
+    learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), torch.device("cpu"))
+    restore_learner(ckpt, learner)
+    names = [t.name for t in env.tasks]
+    if task not in names:
+        raise ValueError(f"no task {task!r} in the run's config (tasks: {', '.join(names)})")
+    ti, plan, gamma = names.index(task), load_known_solutions()[task], float(a.gamma)
+    policy = learner.policy
+    policy.epsilon = 0.0
+    out = [(learner.grad_steps, probe(env, policy, ti, plan, gamma)[0])]
+    r = run_episode(env, _Scripted(policy, plan), ti, gamma=gamma, keep_transitions=True)
+    for _ in range(int(copies)):
+        learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=env.tasks[ti].max_blocks)
+    one = OmegaConf.merge(a, {"n_policy_iter": 1})
+    images = (learner.replay.task_images, learner.replay.reward_fields)
+    for _ in range(int(iterations)):
+        update(learner, one, images, torch.device("cpu"), Timers())
+        out.append((learner.grad_steps, probe(env, policy, ti, plan, gamma)[0]))
+    env.close()
+    return out
+
+
 def table(name: str, steps: list[ProbeStep], solved: bool) -> str:
     kept = all(s.rank == 0 for s in steps)
     lines = [f"{name}: {len(steps)} steps, {'solved' if solved else 'NOT solved'} by the stored plan; "
@@ -105,8 +164,31 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bbrl.probe", description=__doc__.split("\n\n")[0])
     parser.add_argument("policy", type=Path, help="policy.pt, a training checkpoint, or a run directory")
     parser.add_argument("--tasks", nargs="*", default=None, help="task names (default: every task of the config)")
+    parser.add_argument(
+        "--retain",
+        type=int,
+        default=0,
+        metavar="K",
+        help="retention test: store each task's plan, then K policy iterations (a checkpoint)",
+    )
+    parser.add_argument("--copies", type=int, default=1, help="with --retain: how many times the plan is stored")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/config.yaml")
     args = parser.parse_args(argv)
+    if args.retain > 0:
+        for name in args.tasks or []:
+            try:
+                rows = retention(args.policy, name, args.retain, args.copies)
+            except (FileNotFoundError, ValueError) as e:
+                print(f"python -m bbrl.probe: {e}", file=sys.stderr)
+                return 2
+            print(f"{name}: the stored plan stored {args.copies}x, then {args.retain} policy iterations")
+            for steps_done, steps in rows:
+                print(f"  after {steps_done:6d} Adam steps: ranks {[s.rank for s in steps]}   "
+                      f"G - Q(sol) {[round(s.ret - s.q_solution, 2) for s in steps]}")  # fmt: skip
+        if not args.tasks:
+            print("python -m bbrl.probe: --retain needs --tasks", file=sys.stderr)
+            return 2
+        return 0
     from hydra import compose, initialize_config_dir
 
     from bbrl import config

@@ -1,4 +1,4 @@
-"""The paper-protocol report: a multi-seed summary and its tables, read from training run directories.
+r"""The paper-protocol report: a multi-seed summary and its tables, read from training run directories.
 
 ::
 

@@ -159,7 +159,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
             images = (learner.replay.task_images.to(device), learner.replay.reward_fields.to(device))
-            losses, n_recomputed = _update(learner, a, images, device, timers)
+            losses, n_recomputed = update(learner, a, images, device, timers)
 
             # With ε > 0 the rollouts explore; the solved-task curve comes from a greedy pass (not stored).
             if policy.epsilon > 0:
@@ -218,7 +218,7 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     return r
 
 
-def _update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Tensor], device: torch.device,
+def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Tensor], device: torch.device,
             timers: Timers) -> tuple[list[float], int]:  # fmt: skip
     """``n_policy_iter`` × (``n_optim_iter`` Adam steps, then θ̄ ← θ). Returns the losses and the A' recomputed."""
     replay, batch_size, chunk = learner.replay, int(a.batch_size), int(a.candidate_chunk)
@@ -310,16 +310,21 @@ def _save_checkpoint(run_dir: Path, episode: int, cfg: DictConfig, learner: Lear
     )
 
 
-def _restore(ckpt: dict[str, Any], learner: Learner, env: AssemblyEnv, tracker: RunTracker) -> int:
-    """Load a checkpoint of :func:`_save_checkpoint` into a freshly built run; returns its episode."""
+def restore_learner(ckpt: dict[str, Any], learner: Learner) -> None:
+    """Load the learner's part of a checkpoint (networks, optimiser, replay, counters) into a fresh learner."""
     learner.loss.load_state_dict(ckpt["loss"])
     learner.optimizer.load_state_dict(ckpt["optimizer"])
     learner.replay.load_state_dict(ckpt["replay"])
-    torch.set_rng_state(ckpt["rng"]["torch"])
     learner.policy.rng.bit_generator.state = ckpt["rng"]["policy"]
-    env.load_state_dict(ckpt["env"])
     learner.target_version, learner.grad_steps = ckpt["target_version"], ckpt["grad_steps"]
     learner.hindsight_episodes = int(ckpt.get("hindsight_episodes", 0))
+
+
+def _restore(ckpt: dict[str, Any], learner: Learner, env: AssemblyEnv, tracker: RunTracker) -> int:
+    """Load a checkpoint of :func:`_save_checkpoint` into a freshly built run; returns its episode."""
+    restore_learner(ckpt, learner)
+    torch.set_rng_state(ckpt["rng"]["torch"])
+    env.load_state_dict(ckpt["env"])
     tracker.restore(ckpt["metrics"], ckpt["records"])
     log.info("resumed %s after episode %d", tracker.run_dir, ckpt["episode"])
     return int(ckpt["episode"])

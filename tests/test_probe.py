@@ -1,7 +1,6 @@
 """bbrl.probe: walking a stored solution under a policy whose Q is known by construction."""
 
 import pytest
-import torch
 
 from bbrl.env import AssemblyEnv
 from bbrl.nets import SuccessorFeatures
@@ -22,7 +21,7 @@ def test_an_untrained_residual_net_values_each_step_at_its_immediate_reward():
     assert solved and len(steps) == len(solution)
     rewards = [s.q_solution for s in steps]
     assert steps[-1].ret == pytest.approx(rewards[-1], abs=1e-4)
-    for a, b in zip(steps, steps[1:]):
+    for a, b in zip(steps, steps[1:], strict=False):
         assert a.ret == pytest.approx(a.q_solution + gamma * b.ret, abs=1e-4)
     assert steps[-1].q_solution > 7.0  # the block that reaches the target earns the bonus B = 8 (less its field cost)
     for s in steps:
@@ -45,3 +44,27 @@ def test_the_command_names_an_unknown_task(tmp_path, capsys):
     assert main([str(path), "--tasks", "t99_nothing"]) == 2
     assert "no task 't99_nothing'" in capsys.readouterr().err
     assert main([str(tmp_path / "missing.pt")]) == 2
+
+
+def test_retention_stores_the_plan_and_runs_the_runs_own_update_from_its_checkpoint(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from bbrl import config
+    from bbrl.probe import retention
+    from bbrl.train import train
+
+    config.register()
+    with initialize_config_dir(config_dir=str(config.CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["debug=smoke", "tasks.names=[t01_column]", "agent.episodes=1",
+                                           "logger.record=none"])  # fmt: skip
+    train(cfg, tmp_path)
+    ckpt = tmp_path / "checkpoints" / "last.pt"
+    rows = retention(ckpt, "t01_column", iterations=2, copies=2)
+    n_optim = int(cfg.agent.n_optim_iter)
+    assert [steps for steps, _ in rows] == [rows[0][0], rows[0][0] + n_optim, rows[0][0] + 2 * n_optim]
+    plan = load_known_solutions()["t01_column"]
+    assert all(len(probe_steps) == len(plan) for _, probe_steps in rows)
+    with pytest.raises(ValueError, match="needs a training checkpoint"):
+        retention(tmp_path / "policy.pt", "t01_column", iterations=1)
+    with pytest.raises(ValueError, match="no task 't99'"):
+        retention(ckpt, "t99", iterations=1)
