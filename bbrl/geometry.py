@@ -329,6 +329,17 @@ def contains_points(polys: Array, points: Array, tol: float = EXACT_TOL) -> Arra
     return (d <= tol).all(-1)
 
 
+def point_polygon_distance(points: Array, polys: Array) -> Array:
+    """Euclidean distance from each point ``(m, 2)`` to each convex polygon ``(k, v, 2)``: ``(k, m)``."""
+    f = faces(polys)
+    rel = points[None, :, None, :] - f.start[:, None, :, :]  # (k, m, v, 2)
+    u = np.clip(np.einsum("kmvd,kvd->kmv", rel, f.tangent), 0.0, f.length[:, None, :])
+    closest = f.start[:, None, :, :] + u[..., None] * f.tangent[:, None, :, :]
+    d = np.linalg.norm(points[None, :, None, :] - closest, axis=-1).min(-1)
+    inside = contains_points(polys, points)
+    return np.where(inside, 0.0, d)
+
+
 def box_polygon(cx: float, cz: float, size: float) -> Array:
     """Axis-aligned square of side ``size`` centred at ``(cx, cz)``, counter-clockwise."""
     h = 0.5 * size

@@ -41,17 +41,6 @@ from bbrl.tasks import KNOWN_SOLUTIONS, Task, benchmark, load_known_solutions, s
 from bbrl.world import DEFAULT_SETTINGS, EngineSettings, World
 
 
-def point_polygon_distance(points: Array, polys: Array) -> Array:
-    """Euclidean distance from each point ``(m, 2)`` to each convex polygon ``(k, v, 2)``: ``(k, m)``."""
-    f = geo.faces(polys)
-    rel = points[None, :, None, :] - f.start[:, None, :, :]  # (k, m, v, 2)
-    u = np.clip(np.einsum("kmvd,kvd->kmv", rel, f.tangent), 0.0, f.length[:, None, :])
-    closest = f.start[:, None, :, :] + u[..., None] * f.tangent[:, None, :, :]
-    d = np.linalg.norm(points[None, :, None, :] - closest, axis=-1).min(-1)
-    inside = geo.contains_points(polys, points)
-    return np.where(inside, 0.0, d)
-
-
 @dataclass(frozen=True)
 class SearchResult:
     """Outcome of a search on one task.
@@ -305,7 +294,7 @@ def reach_points(targets: Array, reach_margin: float) -> Array:
 def _target_distances(points: Array, polygons: Array) -> Array:
     """Distance of every reach point ``(T, P, 2)`` to the polygons ``(k, v, 2)``, the smallest over them: ``(T, P)``."""
     t, p = points.shape[:2]
-    return point_polygon_distance(points.reshape(-1, 2), polygons).min(0).reshape(t, p)
+    return geo.point_polygon_distance(points.reshape(-1, 2), polygons).min(0).reshape(t, p)
 
 
 def beam_search(
@@ -402,7 +391,7 @@ def _expand(beam: list[_Node], task: Task, physics: Physics, cap: int, points: A
         c = feasible_placements(node.polygons, task.shapes, obstacles, physics.actions, physics.contact).candidates
         if len(c) == 0:
             continue
-        d_new = point_polygon_distance(points.reshape(-1, 2), c.polygon).reshape(-1, n_targets, n_points)
+        d_new = geo.point_polygon_distance(points.reshape(-1, 2), c.polygon).reshape(-1, n_targets, n_points)
         d_child = np.minimum(node.dist[None], d_new)  # (K, T, P)
         reached = (d_child <= geo.EXACT_TOL).all(2)  # (K, T)
         n_reached = reached.sum(1)

@@ -176,3 +176,16 @@ def test_block_interfaces_with_the_box_filter_equal_those_of_every_pair():
             every = geo.block_interfaces(polys, idx, polys, idx, tol, 1.0, upper_only=True, pairs=(i, j))
             for field in ("a", "b", "p0", "p1", "normal"):
                 np.testing.assert_array_equal(getattr(fast, field), getattr(every, field))
+
+
+def test_point_polygon_distance_is_zero_inside_and_the_euclidean_gap_outside():
+    from bbrl.geometry import point_polygon_distance
+
+    square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])
+    triangle = np.array([[[0.0, 0.0], [2.0, 0.0], [0.0, 2.0]]])
+    points = np.array([[0.5, 0.5], [2.0, 0.5], [2.0, 2.0], [1.0, 0.5], [-0.5, -0.5]])
+    d = np.concatenate([point_polygon_distance(points, square), point_polygon_distance(points, triangle)])
+    # by hand: inside, 1 to the right, sqrt(2) from the corner (1, 1), on the edge, sqrt(0.5) from the origin
+    assert np.allclose(d[0], [0.0, 1.0, np.sqrt(2.0), 0.0, np.sqrt(0.5)])
+    # the triangle x + z <= 2: (2, 2) is sqrt(2) from its hypotenuse, (2, 0.5) is 0.5 / sqrt(2) from it
+    assert np.allclose(d[1], [0.0, 0.5 / np.sqrt(2.0), np.sqrt(2.0), 0.0, np.sqrt(0.5)])
