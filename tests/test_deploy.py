@@ -344,6 +344,25 @@ def test_deploy_runs_the_planner_and_the_backend_its_config_describes(tmp_path, 
     assert framed.backend.frames_dir == tmp_path / "f" / "frames" and any((tmp_path / "f" / "frames").iterdir())
 
 
+def test_where_the_planner_finds_no_plan_is_written_to_the_deploy_summary(tmp_path, monkeypatch):
+    # a planner that never finds a plan: every decision falls back, and the summary says where
+    import bbrl.planners
+    from bbrl.search import SearchResult
+
+    def no_plan(task, physics, **kwargs):
+        return SearchResult(task.name, False, (), 0.0, 0, 0.0, 1)
+
+    monkeypatch.setattr(bbrl.planners, "best_plan", no_plan)
+    cfg = cfg_for("env=robot", "robot=dry_run", "tasks.names=[t01_column]", "record=false", "frames=false",
+                  "max_steps=2")  # fmt: skip
+    summary = Cell().deploy(cfg, tmp_path)
+    at = summary["tasks"]["t01_column"]["no_plan_at_blocks"]
+    assert at[:2] == [0, 1]  # no plan from the empty state, then none from one observed block
+    assert summary["totals"]["no_plan"] == len(at)
+    saved = json.loads((tmp_path / "deploy_summary.json").read_text())
+    assert saved["tasks"]["t01_column"]["no_plan_at_blocks"] == at
+
+
 @pytest.mark.parametrize("name", ["evaluate", "deploy"])
 def test_every_policy_setting_reaches_the_policy_it_builds(name):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
