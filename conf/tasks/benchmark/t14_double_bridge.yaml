@@ -1,6 +1,7 @@
 # Two targets, each over its own obstacle: two bridges.
-# Redesigned for robust physics: 12 blocks instead of 10. A bridge that stands at every step of
-# its construction takes 6 blocks here (as t04); the 10-block plans relied on knife edges.
+# Redesigned for robust physics with a 12-block budget (was 10): the plain-RBE 10-block plans
+# relied on knife edges. The engine-checked beam planner has since found a 10-block plan that
+# stands at every step (known_solutions.json); the budget keeps its +2 margin.
 name: t14_double_bridge
 targets: [[-2.5, 2.0], [2.5, 2.0]]
 obstacles:
