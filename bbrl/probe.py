@@ -151,9 +151,12 @@ def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1) -> 
 
 
 def table(name: str, steps: list[ProbeStep], solved: bool) -> str:
-    kept = all(s.rank == 0 for s in steps)
-    lines = [f"{name}: {len(steps)} steps, {'solved' if solved else 'NOT solved'} by the stored plan; "
-             f"greedy {'keeps' if kept else 'leaves'} it"]  # fmt: skip
+    """The probe of one task; the header says where the greedy policy would leave the plan (it may solve otherwise)."""
+    off = [s.step for s in steps if s.rank != 0]
+    gap = [s.ret - s.q_solution for s in steps]
+    lines = [f"{name}: {len(steps)} steps, {'solved' if solved else 'NOT solved'} by the stored plan; greedy "
+             + (f"leaves it at steps {off}" if off else "follows it at every step")
+             + f"; mean G - Q(sol) {sum(gap) / len(gap):.2f}"]  # fmt: skip
     for s in steps:
         lines.append(f"  step {s.step:2d}: rank {s.rank:3d} of {s.n_candidates:3d}   Q(sol) {s.q_solution:7.2f}   "
                      f"G {s.ret:7.2f}   Q(argmax) {s.q_argmax:7.2f}")  # fmt: skip
@@ -210,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         if name not in names:
             print(f"python -m bbrl.probe: no task {name!r} in this config (tasks: {', '.join(names)})", file=sys.stderr)
             return 2
-        if name not in solutions:
+        if not solutions.get(name):
             print(f"{name}: no stored solution")
             continue
         steps, solved = probe(env, policy, names.index(name), solutions[name], float(cfg.agent.gamma))

@@ -16,7 +16,7 @@ epsilon_start: 0.5          # epsilon-greedy data collection (0: greedy rollouts
 epsilon_end: 0.05
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
-return_bound: true          # target = max(bootstrap, the episode's own return) by <., w> (a lower bound on Q* in the exact world; bbrl/loss.py)
+return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
 bf16: true                  # bf16 autocast + channels-last on CPU (about 4x faster on AMX/AVX512-bf16 cores)
 grad_clip: 10.0
 candidate_chunk: 256        # candidates per U-Net call
