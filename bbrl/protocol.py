@@ -56,6 +56,7 @@ class Run:
     seconds: dict[str, float]  # TIME_COLUMNS summed over the run
     wall_clock_s: float
     final_eval_solved: int | None
+    final_eval_outcomes: dict[str, int] | None
     config: dict
 
     @property
@@ -87,9 +88,10 @@ def read_run(path: Path) -> Run:
         if r.get("kind", "greedy") == "greedy":  # runs before the kind column recorded only greedy passes
             outcomes[r["outcome"]] += 1
     seconds = {label: sum(float(m.get(col) or 0.0) for m in metrics) for label, col in TIME_COLUMNS}
-    final = None
+    final, final_outcomes = None, None
     if (path / "eval.json").is_file():
-        final = int(json.loads((path / "eval.json").read_text(encoding="utf-8"))["summary"]["solved"])
+        evaluation = json.loads((path / "eval.json").read_text(encoding="utf-8"))["summary"]
+        final, final_outcomes = int(evaluation["solved"]), dict(evaluation.get("outcomes") or {})
     return Run(
         path=path,
         solved=[int(float(m["train/solved_tasks"])) for m in metrics],
@@ -103,6 +105,7 @@ def read_run(path: Path) -> Run:
         seconds=seconds,
         wall_clock_s=float(metrics[-1]["perf/elapsed_s"]),
         final_eval_solved=final,
+        final_eval_outcomes=final_outcomes,
         config=yaml.safe_load((path / "config_resolved.yaml").read_text(encoding="utf-8")),
     )
 
@@ -126,6 +129,7 @@ def seed_summary(run: Run) -> dict[str, object]:
         "best_standing_episode": at_s,
         "wall_clock_s": round(run.wall_clock_s, 1),
         "final_eval_solved": run.final_eval_solved,
+        "final_eval_outcomes": run.final_eval_outcomes,
         "first_success": run.first_success,
         "first_standing_success": run.first_standing_success,
         "greedy_outcomes_all_episodes": run.greedy_outcomes,
@@ -145,7 +149,11 @@ def _flatten(tree: object, prefix: str = "") -> dict[str, object]:
 def config_change(config: dict, reference: dict) -> list[str]:
     """``key=value`` for every setting of ``config`` that differs from ``reference`` (logging etc. ignored)."""
     a, b = _flatten(config), _flatten(reference)
-    keys = sorted(k for k in set(a) | set(b) if not k.startswith(_NOT_A_CHANGE) and a.get(k) != b.get(k))
+    keys = sorted(
+        k
+        for k in set(a) | set(b)
+        if not k.startswith(_NOT_A_CHANGE) and k.rsplit(".", 1)[-1] != "seed" and a.get(k) != b.get(k)
+    )  # a component's own seed follows the run's seed
     return [f"{k}={a.get(k, '(absent)')}" for k in keys]
 
 
@@ -252,7 +260,19 @@ def main(argv: list[str] | None = None) -> None:
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(str(e)) from None
     args.out.mkdir(parents=True, exist_ok=True)
-    summary = {"seeds": {s: seed_summary(r) for s, r in seeds.items()}}
+    reference = next(iter(seeds.values())).config
+    summary = {
+        "seeds": {s: seed_summary(r) for s, r in seeds.items()},
+        "ablations": {
+            n: {
+                "change": config_change(r.config, reference),
+                "solved": r.solved,
+                "solved_standing": r.standing,
+                **seed_summary(r),
+            }  # fmt: skip
+            for n, r in ablations.items()
+        },
+    }
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     text = tables(seeds, ablations)
     (args.out / "tables.md").write_text(text, encoding="utf-8")

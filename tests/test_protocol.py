@@ -51,7 +51,8 @@ def test_a_run_is_read_back_with_first_successes_counted_over_every_rollout(tmp_
 
 def test_the_change_of_an_ablation_is_computed_from_the_configs_ignoring_logging_and_seed():
     ref = {"seed": 0, "logger": {"record": "none"}, "agent": {"gamma": 0.9, "hindsight": True}}
-    other = {"seed": 3, "logger": {"record": "every"}, "agent": {"gamma": 0.8, "hindsight": True}, "new": 1}
+    other = {"seed": 3, "logger": {"record": "every"}, "agent": {"gamma": 0.8, "hindsight": True}, "new": 1,
+             "env": {"backend": {"seed": 3}}}  # fmt: skip
     assert config_change(other, ref) == ["agent.gamma=0.8", "new=1"]
     assert config_change(ref, ref) == []
 
@@ -65,6 +66,11 @@ def test_the_command_writes_the_summary_in_the_issues_form(tmp_path, capsys):
     seed = summary["seeds"]["0"]
     assert seed["best"] == 1 and seed["best_episode"] == 2 and seed["solved_at"] == {}  # fewer than 10 episodes
     assert seed["wall_clock_s"] == 20.0
+    assert summary["ablations"]["nohs"]["change"] == ["agent.hindsight=False"]
+    assert summary["ablations"]["nohs"]["solved"] == [1, 1] and summary["ablations"]["nohs"]["solved_standing"] == [
+        1,
+        0,
+    ]
     text = (tmp_path / "out" / "tables.md").read_text()
     assert "| nohs | `agent.hindsight=False` | 2 |" in text
     with pytest.raises(SystemExit, match="no metrics.csv"):
