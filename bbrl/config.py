@@ -98,6 +98,7 @@ class AgentConfig:
     working_set: int = MISSING
     target_eval: str = MISSING
     q_loss_weight: float = MISSING
+    reach_count_weight: float = MISSING
     n_step: int = MISSING
     dead_end_cost: bool = MISSING
     epsilon_start: float = MISSING

@@ -36,6 +36,11 @@ the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
 ``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound``, ``return_image`` with ``return_bound``.
 
+``loss_reach`` (``reach_count_weight > 0``, not in the paper, off by default): ``reach_count_weight ·
+mean ((Σ_pixels (Ψ_reach − Y_reach)) / reach_unit)²``, the error of the discounted number of targets
+reached, in targets — the only thing of the reach channel that Q uses, since w's reach channel is
+constant; the image loss weighs a missing target at about 0.002.
+
 ``loss_q`` is not in the paper (off by default). Only ``Q = ⟨Ψ, w⟩`` decides, and the image loss spreads the
 same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor
 features of 794 benchmark states (8-16-32 U-Net, 1000 Adam steps) left a held-out mean
@@ -98,9 +103,13 @@ class SuccessorFeatureLoss(LossModule):
         target_eval: str = "online",
         q_weight: float = 0.0,
         return_bound: bool = False,
+        reach_count_weight: float = 0.0,
+        reach_unit: float = 1.0,
     ) -> None:
         super().__init__()
         self.q_weight = float(q_weight)
+        self.reach_count_weight = float(reach_count_weight)
+        self.reach_unit = float(reach_unit)  # pixel mass of one target in the reach channel (a block area)
         self.return_bound = bool(return_bound)
         if target_eval not in ("online", "target"):
             raise ValueError(f"target_eval must be 'online' or 'target', got {target_eval!r}")
@@ -148,6 +157,11 @@ class SuccessorFeatureLoss(LossModule):
                 target = torch.where(raised[:, None, None, None], returns, target)
                 out["raised"] = raised.float().mean()
         loss = torch.nn.functional.mse_loss(psi, target)
+        if self.reach_count_weight > 0:
+            # The reach channel counts only through its sum (w's reach channel is a constant): penalise the
+            # error of the discounted number of targets reached, in targets.
+            count = (psi[:, 1] - target[:, 1]).flatten(1).sum(1) / self.reach_unit
+            out["loss_reach"] = self.reach_count_weight * count.pow(2).mean()
         if self.q_weight > 0:
             # The decision only needs Q = <Ψ, ρ>: also penalise the error of that projection.
             field = tensordict.get(k.reward_field)

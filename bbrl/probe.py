@@ -111,9 +111,11 @@ class _Scripted:
         return td
 
 
-def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1) -> list[tuple[int, list[ProbeStep]]]:
+def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1,
+              agent: dict[str, object] | None = None) -> list[tuple[int, list[ProbeStep]]]:  # fmt: skip
     """Probe, store the plan ``copies`` times, then probe after each of ``iterations`` policy iterations.
 
+    ``agent``: settings of the run's ``agent`` config to change for the updates (a loss variant, say).
     Returns ``(Adam steps so far, probe)`` pairs, the first before any update.
     """
     from omegaconf import OmegaConf
@@ -127,6 +129,14 @@ def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1) -> 
     if not isinstance(ckpt, dict) or "replay" not in ckpt or "config" not in ckpt:
         raise ValueError(f"{checkpoint}: --retain needs a training checkpoint (checkpoints/last.pt), not a policy file")
     cfg = OmegaConf.create(ckpt["config"])
+    defaults = OmegaConf.load(config.CONF_DIR / "agent" / "sf_dqn.yaml")
+    for key, value in defaults.items():  # settings the checkpoint predates take today's defaults
+        if key not in cfg.agent:
+            cfg.agent[key] = value
+    for key, value in (agent or {}).items():
+        if key not in cfg.agent:
+            raise ValueError(f"agent.{key}: no such training setting (settings: {', '.join(cfg.agent)})")
+        cfg.agent[key] = value
     env = config.env_from(cfg)
     a = cfg.agent
     learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), torch.device("cpu"))
@@ -175,12 +185,28 @@ def main(argv: list[str] | None = None) -> int:
         help="retention test: store each task's plan, then K policy iterations (a checkpoint)",
     )
     parser.add_argument("--copies", type=int, default=1, help="with --retain: how many times the plan is stored")
+    parser.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --retain: change a setting of the run's agent config (e.g. reach_count_weight=0.1)",
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/config.yaml")
     args = parser.parse_args(argv)
     if args.retain > 0:
+        import yaml
+
+        agent = {}
+        for item in args.agent:
+            key, sep, value = item.partition("=")
+            if not sep:
+                print(f"python -m bbrl.probe: --agent expects KEY=VALUE, got {item!r}", file=sys.stderr)
+                return 2
+            agent[key] = yaml.safe_load(value)
         for name in args.tasks or []:
             try:
-                rows = retention(args.policy, name, args.retain, args.copies)
+                rows = retention(args.policy, name, args.retain, args.copies, agent)
             except (FileNotFoundError, ValueError) as e:
                 print(f"python -m bbrl.probe: {e}", file=sys.stderr)
                 return 2

@@ -106,7 +106,9 @@ def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, devi
     net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
     net = SuccessorFeatures(**net_config).to(device)
     loss = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),
-                                q_weight=float(a.q_loss_weight), return_bound=bool(a.return_bound))  # fmt: skip
+                                q_weight=float(a.q_loss_weight), return_bound=bool(a.return_bound),
+                                reach_count_weight=float(a.reach_count_weight),
+                                reach_unit=env.feature_spec.pixels_per_unit_area)  # fmt: skip
     target_updater = HardUpdate(loss, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
     replay = TransitionReplay(capacity, int(a.batch_size), env.feature_spec, seed=seed, n_step=int(a.n_step),
@@ -248,7 +250,7 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
             with timers("update"):
                 out = learner.loss(replay.loss_batch(batch, *images).to(device))
                 learner.optimizer.zero_grad(set_to_none=True)
-                (out["loss_sf"] + out.get("loss_q", 0.0)).backward()
+                (out["loss_sf"] + out.get("loss_q", 0.0) + out.get("loss_reach", 0.0)).backward()
                 if a.grad_clip and a.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(learner.loss.parameters(), float(a.grad_clip))
                 learner.optimizer.step()
@@ -259,8 +261,9 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
             diagnostics["reach_mass"].append(float(out["reach_mass"]))
             if "raised" in out.keys():
                 diagnostics["raised"].append(float(out["raised"]))
-            if "loss_q" in out.keys():
-                diagnostics["loss_q"].append(float(out["loss_q"].detach()))
+            for extra in ("loss_q", "loss_reach"):
+                if extra in out.keys():
+                    diagnostics[extra].append(float(out[extra].detach()))
         learner.target_updater.step()  # θ̄ ← θ
         learner.target_version += 1
     return losses, n_recomputed

@@ -309,3 +309,14 @@ def test_the_return_bound_raises_a_target_only_where_the_achieved_return_is_wort
     # a terminal transition's target is φ(A) alone; a bound worth more than that still raises it
     b["terminal"] = torch.tensor([True, True])
     assert float(bound(b)["raised"]) == pytest.approx(0.5)
+
+
+def test_the_reach_count_loss_is_the_squared_error_of_the_discounted_targets_reached():
+    a = (4 / 10) ** 2  # pixel mass of one target at d = 4
+    b = batch([False])
+    b["next_action_reach"] = torch.tensor([1.0])  # A' reaches a target: Y's reach channel holds 0.9 of one
+    loss = SuccessorFeatureLoss(ScaledAction(1.0), gamma=0.9, reach_count_weight=0.5, reach_unit=a)
+    out = loss(b)
+    # Ψ(S, A) reaches nothing: the count is off by 0.9 targets -> 0.5 * 0.81
+    assert float(out["loss_reach"]) == pytest.approx(0.5 * 0.81, rel=1e-4)
+    assert "loss_reach" not in SuccessorFeatureLoss(ScaledAction(1.0), gamma=0.9)(b).keys()

@@ -9,6 +9,7 @@ n_policy_iter: 2            # target-network updates per episode
 n_optim_iter: 100           # Adam steps per policy iteration
 working_set: 256            # per policy iteration: minibatches from this many uniformly drawn transitions, A' computed once (0: per batch)
 target_eval: online         # Psi(S', A') by the online network (Algorithm 1) or "target" (DQN)
+reach_count_weight: 0.0     # + weight * (error of the discounted number of targets reached)^2 (not in the paper; bbrl/loss.py)
 q_loss_weight: 0.0          # + weight * <Psi - Y, w>^2 (not in the paper). 0: with B = 8 the term made the reach channel a uniform Q offset (README)
 n_step: 5                   # bootstrap n steps ahead (1: Algorithm 1's one-step target)
 dead_end_cost: false        # true: a dead end costs the unused block budget, like running out of blocks
