@@ -282,6 +282,12 @@ def _resume_or_start(cfg: DictConfig, run_dir: Path) -> tuple[DictConfig, Path, 
     run_dir = Path(cfg.resume)
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
     stop_after = cfg.stop_after_episode
+    missing = sorted(f"agent.{k}" for k in cfg.agent if k not in ckpt["config"].get("agent", {}))
+    if missing:
+        raise ValueError(
+            f"{run_dir}: its checkpoint predates the settings {', '.join(missing)}; resume it with the code "
+            "that started it (its commit is in meta.json)"
+        )
     cfg = OmegaConf.create(ckpt["config"])
     cfg.stop_after_episode = stop_after
     cfg.resume = str(run_dir)

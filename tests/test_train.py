@@ -88,3 +88,16 @@ def test_the_return_bound_is_refused_in_a_noisy_world(tmp_path):
     cfg = smoke_cfg("agent.return_bound=true", "env.backend.noise_xz=0.01")
     with pytest.raises(ValueError, match="agent.return_bound=false"):
         train(cfg, tmp_path)
+
+
+def test_a_checkpoint_that_predates_a_setting_is_refused_by_name(stopped_run, tmp_path):
+    import torch
+
+    stopped_dir = stopped_run[0]
+    old = tmp_path / "old"
+    shutil.copytree(stopped_dir, old)
+    ckpt = torch.load(old / "checkpoints" / "last.pt", weights_only=False)
+    del ckpt["config"]["agent"]["return_bound"]  # as written before the setting existed
+    torch.save(ckpt, old / "checkpoints" / "last.pt")
+    with pytest.raises(ValueError, match="predates the settings agent.return_bound"):
+        train(smoke_cfg(f"resume={old}"), tmp_path / "ignored")
