@@ -64,6 +64,21 @@ class Run:
         return len(self.solved)
 
 
+def first_successes(records: list[dict], tasks: list[str]) -> tuple[dict[str, int | None], dict[str, int | None]]:
+    """Per task, the first episode in which any rollout solved it, and solved it standing (``None``: never).
+
+    ``records`` are rows of ``records.csv`` (:data:`bbrl.tracking.RECORD_FIELDS`) in episode order.
+    """
+    first: dict[str, int | None] = dict.fromkeys(tasks)
+    first_standing: dict[str, int | None] = dict.fromkeys(tasks)
+    for r in records:
+        if str(r["solved"]) == "True" and first[str(r["task"])] is None:
+            first[str(r["task"])] = int(r["episode"])
+        if str(r.get("stands")) == "True" and first_standing[str(r["task"])] is None:
+            first_standing[str(r["task"])] = int(r["episode"])
+    return first, first_standing
+
+
 def read_run(path: Path) -> Run:
     """Read a run directory written by :mod:`bbrl.train`; a clear error names what is missing."""
     path = Path(path)
@@ -77,14 +92,9 @@ def read_run(path: Path) -> Run:
     with open(path / "records.csv", newline="", encoding="utf-8") as f:
         records = list(csv.DictReader(f))
     tasks = list(dict.fromkeys(r["task"] for r in records))
-    first: dict[str, int | None] = dict.fromkeys(tasks)
-    first_standing: dict[str, int | None] = dict.fromkeys(tasks)
+    first, first_standing = first_successes(records, tasks)
     outcomes: Counter[str] = Counter()
-    for r in records:  # in episode order
-        if r["solved"] == "True" and first[r["task"]] is None:
-            first[r["task"]] = int(r["episode"])
-        if r.get("stands") == "True" and first_standing[r["task"]] is None:
-            first_standing[r["task"]] = int(r["episode"])
+    for r in records:
         if r.get("kind", "greedy") == "greedy":  # runs before the kind column recorded only greedy passes
             outcomes[r["outcome"]] += 1
     seconds = {label: sum(float(m.get(col) or 0.0) for m in metrics) for label, col in TIME_COLUMNS}

@@ -50,6 +50,7 @@ from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures
 from bbrl.policy import SuccessorFeaturePolicy, save_policy
 from bbrl.progress import progress_bar
+from bbrl.protocol import first_successes
 from bbrl.replay import TransitionReplay
 from bbrl.rollout import EpisodeResult, recording_path, run_episode, summarize
 from bbrl.tracking import RunTracker, atomic_torch_save
@@ -416,13 +417,8 @@ def _finish(cfg: DictConfig, run_dir: Path, env: AssemblyEnv, policy: SuccessorF
     solved = [int(m["train/solved_tasks"]) for m in tracker.metrics]
     standing = [int(m.get("train/solved_standing", 0)) for m in tracker.metrics]
     best, best_standing = max(solved), max(standing)
-    first: dict[str, int | None] = {t.name: None for t in env.tasks}
-    first_standing: dict[str, int | None] = {t.name: None for t in env.tasks}
-    for rec in tracker.records:  # in episode order; any rollout, greedy or exploring
-        if str(rec["solved"]) == "True" and first[str(rec["task"])] is None:
-            first[str(rec["task"])] = int(rec["episode"])
-        if str(rec.get("stands")) == "True" and first_standing[str(rec["task"])] is None:
-            first_standing[str(rec["task"])] = int(rec["episode"])
+    # in episode order; any rollout, greedy or exploring
+    first, first_standing = first_successes(tracker.records, [t.name for t in env.tasks])
     summary = {
         "episodes": len(solved),
         "n_tasks": len(env.tasks),
