@@ -39,7 +39,7 @@ the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach
 ``loss_reach`` (``reach_count_weight > 0``, not in the paper, off by default): ``reach_count_weight ·
 mean ((Σ_pixels (Ψ_reach − Y_reach)) / reach_unit)²``, the error of the discounted number of targets
 reached, in targets — the only thing of the reach channel that Q uses, since w's reach channel is
-constant; the image loss weighs a missing target at about 0.002.
+constant; the image loss weighs a whole missing target at only a few thousandths.
 
 ``loss_q`` is not in the paper (off by default). Only ``Q = ⟨Ψ, w⟩`` decides, and the image loss spreads the
 same weight over 4096 pixels whose errors add up in Q: fitting Monte Carlo successor

@@ -24,6 +24,8 @@ task's stored plan is run once in the env as an exploring rollout would have bee
 marked as not the greedy one where it is not) and stored ``N`` times, then ``K`` policy
 iterations of the run's own update (:func:`bbrl.train.update`) follow, with the probe after each:
 a learner that retains what it saw brings ``G − Q(sol)`` to about 0 and every rank to 0.
+``--agent KEY=VALUE`` changes a setting of the run's ``agent`` config for those updates (a loss
+variant, ``target_eval``); settings the checkpoint predates take today's defaults.
 """
 
 from __future__ import annotations
