@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -234,7 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         missing = [t.name for t in tasks if not solutions.get(t.name)]
         if missing:
             print(f"no stored solution: {', '.join(missing)}")
-        result: dict[str, object] = {"command": "python -m bbrl.certify plans " + " ".join(argv or []),
+        command = " ".join(["python -m bbrl.certify", *(sys.argv[1:] if argv is None else argv)])
+        result: dict[str, object] = {"command": command,
                                      "noise": {"xz": PAPER_NOISE.xz, "theta_deg": PAPER_NOISE.theta_deg},
                                      "release": engine.release, "tasks": [c.as_dict() for c in certs]}  # fmt: skip
     else:

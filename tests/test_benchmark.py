@@ -57,31 +57,32 @@ def test_known_solution_stands_in_the_rigid_body_engine_at_every_step(name):
     assert ok, f"{name}: the engine dropped a block at step {fell_at + 1} of the certificate"
 
 
-def leaf_blocks(polys):
-    """Blocks on which no other block rests."""
-    ifs = geo.interfaces(polys)
-    carrying = set()
-    for a, b, n in zip(ifs.a, ifs.b, ifs.normal, strict=True):
-        if a >= 0 and abs(n[1]) > 0.3:
-            carrying.add(int(a) if n[1] > 0 else int(b))
-    return [i for i in range(len(polys)) if i not in carrying]
-
-
-@pytest.mark.xfail("t06_counterweight" in UNSOLVED, reason="no robust t06 plan stored", strict=True)
 def test_t06_reaches_its_overhanging_target_with_a_counterweight():
+    # the lever: every block off the floor; its load lies over (or past) the edge of the floor footprint
+    # on the target's side without the counterweight, inside it with; the counterweight comes first, and
+    # without it the structure falls (robust physics and the engine)
     task, blocks = TASKS["t06_counterweight"], SOLUTIONS["t06_counterweight"]
     polys = Assembly(task, tuple(blocks)).polygons
-    reaching = [i for i in range(len(polys)) if geo.contains_points(polys[i : i + 1], task.target_array).any()]
-    counterweights = []
-    for i in leaf_blocks(polys):
-        if i in reaching:
-            continue
-        rest = Assembly(task, tuple(b for j, b in enumerate(blocks) if j != i))
-        if not rest.stability(margin=False).stable:
-            counterweights.append(i)
-    # a leaf block that carries nothing and touches no target, yet without it the structure falls
+    ifs = geo.interfaces(polys)
+    on_floor = {int(b) for a, b in zip(ifs.a, ifs.b, strict=True) if a < 0}
+    edge = max(max(ifs.p0[i][0], ifs.p1[i][0]) for i in range(len(ifs.a)) if ifs.a[i] < 0)
+    assert task.targets[0][0] >= edge + 1.0  # the target overhangs the footprint by a block
+    reaching = min(i for i in range(len(polys)) if geo.contains_points(polys[i : i + 1], task.target_array).any())
+    carried = [i for i in range(len(polys)) if i not in on_floor]
+
+    def load_x(ids):
+        areas = np.array([geo.polygon_area(polys[i]) for i in ids])
+        return float(areas @ np.array([geo.polygon_centroid(polys[i])[0] for i in ids]) / areas.sum())
+
+    assert load_x(carried) < edge - 0.1
+    counterweights = [
+        i for i in carried
+        if i < reaching
+        and load_x([j for j in carried if j != i]) >= edge - 1e-9
+        and not Assembly(task, tuple(b for j, b in enumerate(blocks) if j != i)).stability(ROBUST, margin=False).stable
+        and not stands([b for j, b in enumerate(blocks) if j != i], DEFAULT_SETTINGS)[0]  # the engine drops it too
+    ]  # fmt: skip
     assert counterweights
-    assert min(counterweights) < min(reaching)  # placed before the cantilever that needs it
 
 
 def test_t07_is_long_horizon():

@@ -13,7 +13,7 @@ from bbrl.geometry import Block, Pose
 from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
 from bbrl.rollout import run_episode
 from bbrl.stability import ContactModel
-from bbrl.tasks import benchmark, load_known_solutions
+from bbrl.tasks import Obstacle, Task, benchmark, load_known_solutions
 
 TASKS = {t.name: t for t in benchmark()}
 SOLUTIONS = load_known_solutions()
@@ -69,14 +69,19 @@ def test_beam_policy_replans_from_the_observed_state_under_placement_noise():
     assert not np.allclose(executed, commanded)
 
 
+#: The squares-only counterweight task t06 was before its redesign: no robust plan exists (squares on
+#: half-block offsets overhang their support by 0 or by 0.5, the centroid then exactly over the edge).
+NO_PLAN = Task("squares_counterweight", ((2.5, 2.5),),
+               tuple(Obstacle(x, 0.45, 0.9) for x in (2.0, 2.9, 3.8)), ("square",))  # fmt: skip
+
+
 def test_beam_policy_says_when_it_finds_no_plan_and_records_where(caplog):
-    # t06 has no plan under the robust default (tests/test_benchmark.py): the policy must say so at every
-    # replan, not fall back to the greedy choice silently
-    task = TASKS["t06_counterweight"]
+    # the policy must say so at every replan, not fall back to the greedy choice silently
+    task = NO_PLAN
     env = AssemblyEnv([task], physics=physics_preset("robust"))
     pol = BeamPolicy([task], physics_preset("robust"), width=4)
     with caplog.at_level("WARNING", logger="bbrl.planners"):
         r = run_episode(env, pol, 0, max_steps=2)
     assert not r.solved and pol.no_plan == 2
-    assert pol.no_plan_states == [("t06_counterweight", 0), ("t06_counterweight", 1)]
-    assert sum("no plan reaches the targets of t06_counterweight" in m for m in caplog.messages) == 2
+    assert pol.no_plan_states == [("squares_counterweight", 0), ("squares_counterweight", 1)]
+    assert sum("no plan reaches the targets of squares_counterweight" in m for m in caplog.messages) == 2
