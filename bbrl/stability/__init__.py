@@ -37,7 +37,9 @@ faces. :class:`ContactModel`'s field defaults are the paper's RBE (no margin, no
 ``side_mu = mu``); the config's default (``physics=robust``) is stricter.
 
 Layout (compas_cra's setup-vs-solve split): :mod:`.equilibrium` builds the matrices,
-:mod:`.solver` decides them (:mod:`.vertex`: the margin's pivots), :mod:`.check` validates user
+:mod:`.solver` decides them (:mod:`.vertex`: the margin's pivots; :mod:`.determinate`: assemblies
+with as many interfaces as blocks certified by two linear solves, where NNLS would say stable),
+:mod:`.check` validates user
 input (:mod:`.fast`: the common case validated and assembled in one pass, the same matrices),
 :mod:`.context` checks many candidate blocks against one assembly (the feasible-set hot path;
 :mod:`.cone` decides the candidates' small 3-row problems in batch by certificates),

@@ -17,6 +17,7 @@ except ImportError:  # pragma: no cover - another scipy layout: the public funct
     _compiled_nnls = None
 
 from bbrl.geometry import Array
+from bbrl.stability import determinate
 from bbrl.stability.equilibrium import EquilibriumSystem
 from bbrl.stability.vertex import vertex_margins
 
@@ -117,16 +118,31 @@ def robust_feasibility(A: Array, w: Array, h: Array, min_margin: float) -> tuple
     return status, res
 
 
-def _robust_point(A: Array, w: Array, h: Array, min_margin: float) -> tuple[str, float, Array | None]:
-    """:func:`robust_feasibility`, with the certificate ``alpha >= 0`` of ``A alpha = w`` when stable."""
-    status, res, x = feasible_point(A, w)
+def _robust_point(
+    A: Array, w: Array, h: Array, min_margin: float, forces: tuple[Array, Array] | None = None
+) -> tuple[str, float, Array | None]:
+    """:func:`robust_feasibility`, with the certificate ``alpha >= 0`` of ``A alpha = w`` when stable.
+
+    ``forces`` (:func:`.determinate.interface_forces` of a statically determinate assembly's ``A``)
+    lets each load be certified by two linear solves first.
+    """
+    status, res, x = _point(A, w, forces)
     if status != STABLE or min_margin <= 0:
         return status, res, x
     for sign in (1.0, -1.0):
-        status, _ = feasibility(A, w + sign * min_margin * h)
+        status, _, _ = _point(A, w + sign * min_margin * h, forces)
         if status != STABLE:
             return status, res, None
     return STABLE, res, x
+
+
+def _point(A: Array, w: Array, forces: tuple[Array, Array] | None) -> tuple[str, float, Array | None]:
+    """:func:`feasible_point`, certified without NNLS where ``forces`` allow (:mod:`.determinate`)."""
+    if forces is not None:
+        found = determinate.basic_point(A, forces, w, RTOL)
+        if found is not None:
+            return STABLE, found[1], found[0]
+    return feasible_point(A, w)
 
 
 def _settings() -> clarabel.DefaultSettings:
@@ -270,7 +286,8 @@ def solve(system: EquilibriumSystem, margin: bool = True, min_margin: float = 0.
         return StabilityResult(True, MARGIN_CAP if margin else 0.0, STABLE, 0.0, 0)
     if system.unsupported:
         return StabilityResult(False, 0.0, UNSTABLE, 1.0, n_if)
-    status, res, x = _robust_point(system.A, system.w, system.h, min_margin)
+    forces = determinate.interface_forces(system.A)  # None unless statically determinate
+    status, res, x = _robust_point(system.A, system.w, system.h, min_margin, forces)
     if status != STABLE or not margin:
         return StabilityResult(status == STABLE, 0.0, status, res, n_if)
     outcome, right, left = margins(system, x)
