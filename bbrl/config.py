@@ -116,6 +116,9 @@ class BufferConfig:
     """``conf/buffer/*.yaml``: the replay buffer."""
 
     capacity: int = MISSING
+    priority_alpha: float = MISSING  # 0: uniform draws; > 0: prioritised by the error in Q units (bbrl/replay.py)
+    priority_beta: float = MISSING  # importance-weight exponent of prioritised draws
+    priority_eps: float = MISSING  # added to every priority, so no transition is never drawn
 
 
 @dataclass

@@ -8,6 +8,7 @@ For a transition ``(S, A, S', T)`` (φ, Ψ and w with the two channels of :mod:`
     (n-step: Y = Σ_{k<m} γ^k φ(S_{t+k}, A_{t+k}) + γ^m Ψ_eval(S_{t+m}, A', T), batch keys ``target_image``,
      ``discount``; the window stops at the first exploratory action, see :func:`bbrl.replay.compact`)
     L(θ) = mean over the batch, the channels and the image of (Y - Ψθ(S, A, T))²
+         (each sample weighted by the batch key ``weight`` when given: prioritised replay's importance weights)
          (+ q_weight · mean over the batch of ⟨Y - Ψθ(S, A, T), w(T)⟩², ``loss_q``, optional)
 
 With ``return_bound`` (not in the paper) each transition also carries ``return_image`` ``G``, the
@@ -34,7 +35,8 @@ Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`
 ``action_ends``/``next_action_ends``: whether A (A') surely ends the episode, which zeroes
 the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach``/
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
-``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound``, ``return_image`` with ``return_bound``.
+``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound`` (given, the output also holds ``q_error``, each
+sample's ``|⟨Ψθ − Y, w⟩|``), ``return_image`` with ``return_bound``, ``weight`` per-sample loss weights (optional).
 
 ``loss_reach`` (``reach_count_weight > 0``, not in the paper, off by default): ``reach_count_weight ·
 mean ((Σ_pixels (Ψ_reach − Y_reach)) / reach_unit)²``, the error of the discounted number of targets
@@ -89,6 +91,7 @@ class SuccessorFeatureLoss(LossModule):
         target_image: str = "target_image"
         discount: str = "discount"
         return_image: str = "return_image"
+        weight: str = "weight"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -156,7 +159,13 @@ class SuccessorFeatureLoss(LossModule):
                 raised = (returns * field).flatten(1).sum(1) > (target * field).flatten(1).sum(1)
                 target = torch.where(raised[:, None, None, None], returns, target)
                 out["raised"] = raised.float().mean()
-        loss = torch.nn.functional.mse_loss(psi, target)
+        per_sample = (psi.float() - target).pow(2).flatten(1).mean(1)
+        weight = tensordict.get(k.weight, None)
+        loss = per_sample.mean() if weight is None else (weight.reshape(-1).to(per_sample.dtype) * per_sample).mean()
+        field = tensordict.get(k.reward_field, None)
+        if field is not None:
+            # the error in Q units, per sample (prioritised replay's priority)
+            out["q_error"] = ((psi.detach() - target) * field).flatten(1).sum(1).abs()
         if self.reach_count_weight > 0:
             # The reach channel counts only through its sum (w's reach channel is a constant): penalise the
             # error of the discounted number of targets reached, in targets.

@@ -24,8 +24,9 @@ task's stored plan is run once in the env as an exploring rollout would have bee
 marked as not the greedy one where it is not) and stored ``N`` times, then ``K`` policy
 iterations of the run's own update (:func:`bbrl.train.update`) follow, with the probe after each:
 a learner that retains what it saw brings ``G − Q(sol)`` to about 0 and every rank to 0.
-``--agent KEY=VALUE`` changes a setting of the run's ``agent`` config for those updates (a loss
-variant, ``target_eval``); settings the checkpoint predates take today's defaults.
+``--agent KEY=VALUE`` (``--buffer KEY=VALUE``) changes a setting of the run's ``agent`` (``buffer``)
+config for those updates (a loss variant, ``target_eval``, prioritised draws); settings the
+checkpoint predates take today's defaults.
 """
 
 from __future__ import annotations
@@ -114,10 +115,12 @@ class _Scripted:
 
 
 def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1,
-              agent: dict[str, object] | None = None) -> list[tuple[int, list[ProbeStep]]]:  # fmt: skip
+              agent: dict[str, object] | None = None,
+              buffer: dict[str, object] | None = None) -> list[tuple[int, list[ProbeStep]]]:  # fmt: skip
     """Probe, store the plan ``copies`` times, then probe after each of ``iterations`` policy iterations.
 
-    ``agent``: settings of the run's ``agent`` config to change for the updates (a loss variant, say).
+    ``agent`` / ``buffer``: settings of the run's ``agent`` / ``buffer`` config to change for the
+    updates (a loss variant, prioritised draws).
     Returns ``(Adam steps so far, probe)`` pairs, the first before any update.
     """
     from omegaconf import OmegaConf
@@ -131,17 +134,18 @@ def retention(checkpoint: Path, task: str, iterations: int, copies: int = 1,
     if not isinstance(ckpt, dict) or "replay" not in ckpt or "config" not in ckpt:
         raise ValueError(f"{checkpoint}: --retain needs a training checkpoint (checkpoints/last.pt), not a policy file")
     cfg = OmegaConf.create(ckpt["config"])
-    defaults = OmegaConf.load(config.CONF_DIR / "agent" / "sf_dqn.yaml")
-    for key, value in defaults.items():  # settings the checkpoint predates take today's defaults
-        if key not in cfg.agent:
-            cfg.agent[key] = value
-    for key, value in (agent or {}).items():
-        if key not in cfg.agent:
-            raise ValueError(f"agent.{key}: no such training setting (settings: {', '.join(cfg.agent)})")
-        cfg.agent[key] = value
+    for group, file, changes in (("agent", "sf_dqn", agent), ("buffer", "uniform", buffer)):
+        defaults = OmegaConf.load(config.CONF_DIR / group / f"{file}.yaml")
+        for key, value in defaults.items():  # settings the checkpoint predates take today's defaults
+            if key not in cfg[group]:
+                cfg[group][key] = value
+        for key, value in (changes or {}).items():
+            if key not in cfg[group]:
+                raise ValueError(f"{group}.{key}: no such training setting (settings: {', '.join(cfg[group])})")
+            cfg[group][key] = value
     env = config.env_from(cfg)
     a = cfg.agent
-    learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), torch.device("cpu"))
+    learner = make_learner(a, cfg.buffer, env, int(cfg.seed), torch.device("cpu"))
     restore_learner(ckpt, learner)
     names = [t.name for t in env.tasks]
     if task not in names:
@@ -194,21 +198,29 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY=VALUE",
         help="with --retain: change a setting of the run's agent config (e.g. reach_count_weight=0.1)",
     )
+    parser.add_argument(
+        "--buffer",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --retain: change a setting of the run's buffer config (e.g. priority_alpha=0.6)",
+    )
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/config.yaml")
     args = parser.parse_args(argv)
     if args.retain > 0:
         import yaml
 
-        agent = {}
-        for item in args.agent:
-            key, sep, value = item.partition("=")
-            if not sep:
-                print(f"python -m bbrl.probe: --agent expects KEY=VALUE, got {item!r}", file=sys.stderr)
-                return 2
-            agent[key] = yaml.safe_load(value)
+        changes: dict[str, dict[str, object]] = {"agent": {}, "buffer": {}}
+        for group, items in (("agent", args.agent), ("buffer", args.buffer)):
+            for item in items:
+                key, sep, value = item.partition("=")
+                if not sep:
+                    print(f"python -m bbrl.probe: --{group} expects KEY=VALUE, got {item!r}", file=sys.stderr)
+                    return 2
+                changes[group][key] = yaml.safe_load(value)
         for name in args.tasks or []:
             try:
-                rows = retention(args.policy, name, args.retain, args.copies, agent)
+                rows = retention(args.policy, name, args.retain, args.copies, changes["agent"], changes["buffer"])
             except (FileNotFoundError, ValueError) as e:
                 print(f"python -m bbrl.probe: {e}", file=sys.stderr)
                 return 2

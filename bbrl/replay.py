@@ -38,6 +38,14 @@ with the rollout's own greedy choice at ``S'`` — the rollout ran with the netw
 the target until the next update, so that choice *is* the target argmax — and a sampled
 transition whose cache is stale is recomputed in one batched pass over all candidates of
 all stale next states in the batch (duplicates of the same ``S'`` share one computation).
+
+**Prioritised draws** (``priority_alpha > 0``; Schaul et al. 2016, proportional variant): slot ``i``
+is drawn with probability ``P(i) = p_i^α / Σ_k p_k^α``, where ``p_i`` is the absolute error in ``Q``
+units, ``|⟨Ψθ(S, A, T) − Y, w(T)⟩| + priority_eps``, of the last time the transition was in a batch
+(:meth:`TransitionReplay.update_priority`); a new transition gets the largest priority seen so far,
+so it is drawn soon after it is stored. Each draw carries the importance weight
+``(P_min / P(i))^β`` (``weight``: 1 for the least likely slot, less for the likelier ones), which
+the loss applies per sample. ``priority_alpha = 0`` is the uniform replay of Algorithm 1 (weights 1).
 """
 
 from __future__ import annotations
@@ -187,12 +195,22 @@ def _key(state: torch.Tensor, params: torch.Tensor, n: int, task: int) -> bytes:
 
 
 class TransitionReplay:
-    """Uniform replay of compact transitions with the ``A'`` cache (see the module docstring)."""
+    """Replay of compact transitions (uniform or prioritised) with the ``A'`` cache (see the module docstring)."""
 
     def __init__(self, capacity: int, batch_size: int, spec: FeatureSpec, seed: int = 0, n_step: int = 1,
                  gamma: float = 0.9, dead_end_cost: bool = False, task_images: torch.Tensor | None = None,
-                 reward_fields: torch.Tensor | None = None, returns: bool = False) -> None:  # fmt: skip
+                 reward_fields: torch.Tensor | None = None, returns: bool = False, priority_alpha: float = 0.0,
+                 priority_beta: float = 0.0, priority_eps: float = 0.01) -> None:  # fmt: skip
         self.capacity = int(capacity)
+        if priority_alpha < 0 or not 0 <= priority_beta <= 1 or priority_eps <= 0:
+            raise ValueError(
+                f"replay priorities need priority_alpha >= 0, 0 <= priority_beta <= 1 and priority_eps > 0, got "
+                f"{priority_alpha}, {priority_beta}, {priority_eps}"
+            )
+        self.priority_alpha, self.priority_beta = float(priority_alpha), float(priority_beta)
+        self.priority_eps = float(priority_eps)
+        self.priority = torch.ones(self.capacity, dtype=torch.float64)  # p_i (see the module docstring)
+        self.max_priority = 1.0
         self.returns = bool(returns)  # store each transition's episode return image (compact's ``returns``)
         self.dead_end_cost = bool(dead_end_cost)
         self.n_step = int(n_step)
@@ -266,6 +284,7 @@ class TransitionReplay:
         data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future,
                                                                on_policy=on_policy, returns=self.returns)  # fmt: skip
         idx = self.buffer.extend(data)
+        self.priority[idx] = self.max_priority
         self.next_action[idx] = greedy_next
         self.next_action_ends[idx] = greedy_ends
         self.next_action_reach[idx] = greedy_reach
@@ -276,9 +295,40 @@ class TransitionReplay:
         self.cache_version[idx] = torch.where(known, version, -1)
         return idx
 
+    @property
+    def prioritized(self) -> bool:
+        return self.priority_alpha > 0
+
     def sample(self, size: int | None = None) -> TensorDictBase:
-        """A uniform sample (with replacement) of ``size`` transitions (default: the batch size)."""
-        return self.buffer.sample(self.batch_size if size is None else int(size))
+        """A sample (with replacement) of ``size`` transitions (default: the batch size), with ``weight``.
+
+        Uniform with weights 1, or prioritised (see the module docstring).
+        """
+        size = self.batch_size if size is None else int(size)
+        if not self.prioritized:
+            batch = self.buffer.sample(size)
+            batch["weight"] = torch.ones(size)
+            return batch
+        p = self.probabilities()
+        index = torch.multinomial(p, size, replacement=True, generator=self.generator)
+        batch = self.buffer.storage.get(index)
+        batch["index"] = index
+        batch["weight"] = (p.min() / p[index]).pow(self.priority_beta).float()
+        return batch
+
+    def probabilities(self) -> torch.Tensor:
+        """``P(i)`` of every stored slot under prioritised draws (``p_i^α / Σ p^α``)."""
+        n = len(self)
+        if n == 0:
+            raise RuntimeError("TransitionReplay.sample: the buffer is empty")
+        p = self.priority[:n].pow(self.priority_alpha)
+        return p / p.sum()
+
+    def update_priority(self, index: torch.Tensor, error: torch.Tensor) -> None:
+        """Set the priorities of the slots ``index`` from their absolute errors in Q units (last write wins)."""
+        p = error.detach().abs().double().reshape(-1) + self.priority_eps
+        self.priority[index.reshape(-1)] = p
+        self.max_priority = max(self.max_priority, float(p.max()))
 
     def refresh(self, batch: TensorDictBase, loss, version: int, task_images: torch.Tensor,
                 reward_fields: torch.Tensor, chunk: int = 256) -> int:  # fmt: skip
@@ -335,6 +385,7 @@ class TransitionReplay:
                 "next_action_ends": self.next_action_ends[index],
                 "next_action_reach": self.next_action_reach[index],
                 "terminal": batch["terminal"],
+                **({"weight": batch["weight"]} if "weight" in batch.keys() else {}),
                 **({"reward_field": reward_fields[batch["task_index"]]} if reward_fields is not None else {}),
                 **({"return_image": batch["return_image"].float()} if "return_image" in batch.keys() else {}),
             },
@@ -352,6 +403,8 @@ class TransitionReplay:
             "next_action_reach": self.next_action_reach.clone(),
             "cache_version": self.cache_version.clone(),
             "generator": self.generator.get_state(),
+            "priority": self.priority[:n].clone(),
+            "max_priority": self.max_priority,
             "recomputed": self.recomputed,
             "candidates_evaluated": self.candidates_evaluated,
             "task_images": self.task_images.clone(),
@@ -370,6 +423,9 @@ class TransitionReplay:
         self.next_action_reach.copy_(state["next_action_reach"])
         self.cache_version.copy_(state["cache_version"])
         self.generator.set_state(state["generator"])
+        if "priority" in state:
+            self.priority[: len(state["priority"])] = state["priority"]
+            self.max_priority = float(state["max_priority"])
         # torchrl's load_state_dict gives the buffer a new generator: share ours again, so that
         # buffer sampling and working-set draws stay one random stream, as in an uninterrupted run.
         self.buffer.set_rng(self.generator)

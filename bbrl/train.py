@@ -11,7 +11,9 @@ the README's learning section tabulates them): per episode one rollout on every 
 ε-greedy exploration decaying from ``epsilon_start`` to ``epsilon_end``; with
 ``agent.hindsight`` every failed rollout is stored a second time, relabelled as the solution
 of the targets it reached (:mod:`bbrl.hindsight`); then ``n_policy_iter`` target-network
-updates with ``n_optim_iter`` Adam steps on batches of ``B`` each, n-step targets cut at the
+updates with ``n_optim_iter`` Adam steps on batches of ``B`` each (drawn from a working set
+of ``working_set`` transitions per update, uniformly or, with ``buffer=prioritized``, by their
+last error in Q units: :class:`bbrl.replay.TransitionReplay`), n-step targets cut at the
 first exploratory action (:func:`bbrl.replay.windows`), ``Ψ(S', A')`` evaluated by the online
 network as Algorithm 1 prints (``agent.target_eval=target`` for the DQN variant), and with
 ``agent.return_bound`` each target raised to the episode's own achieved successor features
@@ -102,7 +104,7 @@ class Learner:
     diagnostics: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
 
 
-def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, device: torch.device) -> Learner:
+def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, device: torch.device) -> Learner:
     """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4)."""
     net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
     net = SuccessorFeatures(**net_config).to(device)
@@ -112,10 +114,11 @@ def make_learner(a: DictConfig, env: AssemblyEnv, capacity: int, seed: int, devi
                                 reach_unit=env.feature_spec.pixels_per_unit_area)  # fmt: skip
     target_updater = HardUpdate(loss, value_network_update_interval=1)
     optimizer = torch.optim.Adam(loss.parameters(), lr=float(a.lr))
-    replay = TransitionReplay(capacity, int(a.batch_size), env.feature_spec, seed=seed, n_step=int(a.n_step),
+    replay = TransitionReplay(int(b.capacity), int(a.batch_size), env.feature_spec, seed=seed, n_step=int(a.n_step),
                               gamma=float(a.gamma), dead_end_cost=bool(a.dead_end_cost),
                               task_images=env.task_images, reward_fields=env.reward_fields,
-                              returns=bool(a.return_bound))  # fmt: skip
+                              returns=bool(a.return_bound), priority_alpha=float(b.priority_alpha),
+                              priority_beta=float(b.priority_beta), priority_eps=float(b.priority_eps))  # fmt: skip
     policy = SuccessorFeaturePolicy(net, epsilon=float(a.epsilon_start), seed=seed, chunk=int(a.candidate_chunk))
     return Learner(net, net_config, loss, target_updater, optimizer, replay, policy)
 
@@ -135,7 +138,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             "when its trajectory can be built again), but the backend places with noise: set agent.return_bound=false"
         )
     engine = instantiate(cfg.engine)  # the independent judge of the solutions the curve counts
-    learner = make_learner(a, env, int(cfg.buffer.capacity), int(cfg.seed), device)
+    learner = make_learner(a, cfg.buffer, env, int(cfg.seed), device)
     tracker = RunTracker(run_dir, OmegaConf.to_yaml(cfg, resolve=True), int(cfg.seed), str(cfg.logger.backend),
                          resumed_from_episode=ckpt["episode"] if ckpt else None)  # fmt: skip
     start = _restore(ckpt, learner, env, tracker) if ckpt else 0
@@ -250,6 +253,8 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
                 batch = pool[torch.randint(len(pool), (batch_size,), generator=replay.generator)]
             with timers("update"):
                 out = learner.loss(replay.loss_batch(batch, *images).to(device))
+                if replay.prioritized:
+                    replay.update_priority(batch["index"], out["q_error"].cpu())
                 learner.optimizer.zero_grad(set_to_none=True)
                 (out["loss_sf"] + out.get("loss_q", 0.0) + out.get("loss_reach", 0.0)).backward()
                 if a.grad_clip and a.grad_clip > 0:
@@ -283,7 +288,8 @@ def _resume_or_start(cfg: DictConfig, run_dir: Path) -> tuple[DictConfig, Path, 
     run_dir = Path(cfg.resume)
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", map_location="cpu", weights_only=False)
     stop_after = cfg.stop_after_episode
-    missing = sorted(f"agent.{k}" for k in cfg.agent if k not in ckpt["config"].get("agent", {}))
+    missing = sorted(f"{group}.{k}" for group in ("agent", "buffer") for k in cfg[group]
+                     if k not in ckpt["config"].get(group, {}))  # fmt: skip
     if missing:
         raise ValueError(
             f"{run_dir}: its checkpoint predates the settings {', '.join(missing)}; resume it with the code "
