@@ -7,7 +7,7 @@ import pytest
 
 from bbrl import bench, stability
 from bbrl.geometry import Block, Pose
-from bbrl.stability import ContactModel, determinate
+from bbrl.stability import ContactModel, determinate, vertex
 
 solver = importlib.import_module("bbrl.stability.solver")
 fast = importlib.import_module("bbrl.stability.fast")
@@ -46,7 +46,9 @@ def by_nnls(monkeypatch, polys, contact):
 
 def test_determinate_verdicts_and_margins_are_those_of_nnls(monkeypatch):
     stable = unstable = 0
-    for polys in towers(60, seed=3) + [p for fams in bench.check_assemblies(15).values() for _, p in fams]:
+    rng = np.random.default_rng(4)
+    jittered = [[p + rng.normal(0, 1e-7, p.shape) for p in polys] for polys in towers(20, seed=5)]  # not quite flush
+    for polys in towers(60, seed=3) + jittered + [p for fams in bench.check_assemblies(15).values() for _, p in fams]:
         for contact in MODELS:
             ours, truth = stability.check(polys, contact), by_nnls(monkeypatch, polys, contact)
             assert (ours.stable, ours.status, ours.n_interfaces) == (truth.stable, truth.status, truth.n_interfaces)
@@ -88,3 +90,34 @@ def test_indeterminate_singular_and_small_systems_are_left_to_nnls():
     # no friction at all: each interface's two rays at an end coincide, the force matrix is singular
     stack = bench.check_assemblies(10)[10][0][1]
     assert determinate.interface_forces(fast.system(stack, ContactModel(mu=0.0)).A) is None
+
+
+def test_tilted_contacts_are_certified_on_the_columns_of_a(monkeypatch):
+    # blocks turned by up to 0.03°: friction's moment differs between the ends of a contact, the
+    # rays written from the interface forces leave a residual, and the basis is solved on A's columns
+    contact = ContactModel(tol=1e-3, angle_tol_deg=1.0)
+    rng = np.random.default_rng(0)
+    residuals = []
+    measured = determinate._residual
+    monkeypatch.setattr(determinate, "_residual", lambda *a: residuals.append(measured(*a)) or residuals[-1])
+    for _ in range(10):
+        tilts = rng.uniform(-0.03, 0.03, 8)
+        polys = [
+            Block("square", Pose(float(rng.uniform(-0.2, 0.2)), k + 0.5, float(t))).polygon for k, t in enumerate(tilts)
+        ]
+        ours, truth = stability.check(polys, contact), by_nnls(monkeypatch, polys, contact)
+        assert ours.stable and truth.stable
+        assert ours.margin == pytest.approx(truth.margin, abs=1e-12)
+    assert max(residuals) > 1e-6 > min(residuals)  # the first try failed, the basis solve certified
+
+
+def test_a_start_off_by_more_than_rounding_is_solved_on_the_basis():
+    # friction's moment made to differ between the ends of every contact by 1e-8: the rays written from
+    # the interface forces would pass RTOL, but an inexact start costs the margin pivots their certificate
+    polys = [Block("square", Pose(0.1 * (k % 3), k + 0.5, 0.0)).polygon for k in range(8)]
+    system = fast.system(polys, ContactModel())
+    A = system.A.copy()
+    A[2::3, 2::4] += 1e-8  # the moment of ray p1 + of every interface, on every block
+    x, res = determinate.basic_point(A, determinate.interface_forces(A), system.w, solver.RTOL)
+    assert res <= 1e-14
+    assert vertex.vertex_margins(A, system.h, system.w, x, solver.MARGIN_CAP) is not None

@@ -35,6 +35,23 @@ from bbrl.geometry import Array
 #: For each ray left out (0 .. 3: ``p0 +``, ``p0 -``, ``p1 +``, ``p1 -``), the three kept.
 _KEPT = np.array([[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]])
 _KEPT.setflags(write=False)
+#: For each ray left out, the four rays' values from the interface forces ``z = (N0 / 2, N1 / 2, T / (2 mu))``:
+#: the end with the smaller normal force carries it on the ray at the friction's side (``T`` at a cone edge
+#: there), the other end the normal force and the rest of ``T`` on both rays.
+_RAYS = np.array(
+    [
+        [[0, 0, 0], [2, 0, 0], [1, 1, 1], [-1, 1, -1]],  # p0 + left out: p0 on its - ray
+        [[2, 0, 0], [0, 0, 0], [-1, 1, 1], [1, 1, -1]],  # p0 - left out: p0 on its + ray
+        [[1, 1, 1], [1, -1, -1], [0, 0, 0], [0, 2, 0]],  # p1 + left out: p1 on its - ray
+        [[1, -1, 1], [1, 1, -1], [0, 2, 0], [0, 0, 0]],  # p1 - left out: p1 on its + ray
+    ],
+    dtype=np.float64,
+)
+_RAYS.setflags(write=False)
+#: Relative residual up to which the rays written from the interface forces are taken as the basis's
+#: solution (rounding; beyond it, friction's moments differ between the ends and the basis is solved).
+#: An inexact start would cost the margin pivots their certificate (:mod:`.vertex`).
+ROUNDING = 1e-12
 #: Fewest blocks for which the two solves beat NNLS (measured on stacks: about equal at 6 blocks,
 #: NNLS's cost grows about as the cube of the size, the solves' mostly call overhead).
 MIN_BLOCKS = 6
@@ -70,7 +87,9 @@ def interface_forces(A: Array) -> tuple[Array, NDArray[np.int32]] | None:
 def basic_point(A: Array, forces: tuple[Array, NDArray[np.int32]], w: Array, rtol: float) -> tuple[Array, float] | None:
     """A basic ``alpha >= 0`` with ``||A alpha - w|| <= rtol ||w||`` and that relative residual; None if not found.
 
-    ``forces`` is :func:`interface_forces` of ``A``.
+    ``forces`` is :func:`interface_forces` of ``A``. The rays' values are first written from the
+    interface forces (:data:`_RAYS`: exact where friction has the same moment at both ends); where
+    that leaves more than :data:`ROUNDING`, the basis is solved on ``A``'s own columns.
     """
     z, info = lapack.dgetrs(forces[0], forces[1], w)
     if info != 0:
@@ -79,16 +98,25 @@ def basic_point(A: Array, forces: tuple[Array, NDArray[np.int32]], w: Array, rto
     # the end with the smaller normal force takes all its friction at the cone edge on the friction's
     # side, the other end the rest: the ray left out is the smaller end's opposite one
     left_out = 2 * (z[:, 0] >= z[:, 1]) + (z[:, 2] >= 0)
+    x = np.add.reduce(_RAYS[left_out] * z[:, None, :], 2).reshape(-1)  # (interface, ray) flattened: A's columns
+    # a force that is 0 (a degenerate basis: a block centred on its support needs no friction) may come
+    # out as -1e-15; clipped, the recomputed residual still certifies the point
+    np.maximum(x, 0.0, out=x)
+    res = _residual(A, x, w)
+    if res <= ROUNDING:
+        return x, res
     kept = (_KEPT[left_out] + _first_columns(len(z))).reshape(-1)
     basis = A.T.take(kept, axis=0).T  # A's kept columns, laid out as LAPACK reads them
     _, _, x_basis, info = lapack.dgesv(basis, w, overwrite_a=True)
     if info != 0:
         return None
     x = np.zeros(A.shape[1])
-    # a force that is 0 (a degenerate basis: a block centred on its support needs no friction) may come
-    # out as -1e-15; clipped, the recomputed residual below still certifies the point
-    np.maximum(x_basis, 0.0, out=x_basis)
-    x[kept] = x_basis
-    r = A @ x - w
-    res = math.sqrt(float(r.dot(r))) / (math.sqrt(float(w.dot(w))) or 1.0)
+    x[kept] = np.maximum(x_basis, 0.0)
+    res = _residual(A, x, w)
     return (x, res) if res <= rtol else None
+
+
+def _residual(A: Array, x: Array, w: Array) -> float:
+    """``||A x - w|| / ||w||`` (``||w||`` taken as 1 when 0)."""
+    r = A @ x - w
+    return math.sqrt(float(r.dot(r))) / (math.sqrt(float(w.dot(w))) or 1.0)
