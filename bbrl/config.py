@@ -89,6 +89,7 @@ class AgentConfig:
 
     widths: list[int] = MISSING
     residual: bool = MISSING
+    reach_support_radius: float = MISSING
     gamma: float = MISSING
     lr: float = MISSING
     batch_size: int = MISSING
@@ -118,7 +119,7 @@ class BufferConfig:
     capacity: int = MISSING
     priority_alpha: float = MISSING  # 0: uniform draws; > 0: prioritised by the error in Q units (bbrl/replay.py)
     priority_beta: float = MISSING  # importance-weight exponent of prioritised draws
-    priority_eps: float = MISSING  # added to every priority, so no transition is never drawn
+    priority_eps: float = MISSING  # added to every priority, so every transition can be drawn
 
 
 @dataclass

@@ -105,13 +105,25 @@ class SuccessorFeatures(nn.Module):
     the episode — all targets reached or the block budget used up — which the environment
     knows exactly and a network trained on images learned only poorly (measured: terminal
     transitions kept 10–80 pixels of spurious future mass after 1500 steps on a fixed buffer).
+    ``reach_support`` (a level of ξ's target field ``G``, or ``None``) keeps the predicted future of
+    the reach channel only on the pixels where ``G ≥ reach_support``: with
+    ``reach_support = exp(-R² / (2σ²))`` those within ``R`` block units of a target. A block that
+    reaches a target contains it, so for ``R`` at least a block's diameter every pixel of every
+    reaching block is inside, and the true Ψ's reach channel is zero outside: the mask removes
+    only error. It matters because Q counts the reach channel through its sum over all ``d²``
+    pixels at weight ``B``: an error of 0.001 on every pixel, which one Adam step on the last
+    layer's bias makes, shifts Q by about 0.8 for ``B = 8`` when nothing confines it.
     """
 
-    def __init__(self, widths: Sequence[int], bf16: bool = False, residual: bool = True) -> None:
+    def __init__(self, widths: Sequence[int], bf16: bool = False, residual: bool = True,
+                 reach_support: float | None = None) -> None:  # fmt: skip
         super().__init__()
         self.unet = UNet(widths)
         self.bf16 = bool(bf16)
         self.residual = bool(residual)
+        if reach_support is not None and not 0.0 < float(reach_support) <= 1.0:
+            raise ValueError(f"reach_support must be a level of the target field in (0, 1], got {reach_support}")
+        self.reach_support = None if reach_support is None else float(reach_support)
         if self.residual:
             self.unet.zero_output()  # the untrained Ψθ is exactly φ(A): a greedy-on-reward policy
         if self.bf16:
@@ -139,6 +151,9 @@ class SuccessorFeatures(nn.Module):
         out = out.float()
         if ends is not None:
             out = out * (~ends.reshape(-1, 1, 1, 1)).float()
+        if self.reach_support is not None:
+            near = (task[:, 1] >= self.reach_support).float().unsqueeze(1)
+            out = torch.cat([out[:, :1], out[:, 1:] * near], 1)
         if not self.residual:
             return out
         if reach is None:

@@ -104,9 +104,24 @@ class Learner:
     diagnostics: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
 
 
+def reach_support_level(radius: float, spec: features.FeatureSpec) -> float | None:
+    """The target-field level ``exp(-R² / (2σ²))`` inside which the future reach is predicted (``None``: R = 0)."""
+    if radius < 0:
+        raise ValueError(f"agent.reach_support_radius must be >= 0 block units, got {radius}")
+    if radius == 0:
+        return None
+    if spec.target_channel != "field":
+        raise ValueError(
+            "agent.reach_support_radius > 0 reads the distance to the targets off the target field: it needs "
+            f"features.target_channel=field (got {spec.target_channel!r}); or set agent.reach_support_radius=0"
+        )
+    return math.exp(-(radius**2) / (2 * spec.sigma**2))
+
+
 def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, device: torch.device) -> Learner:
     """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4)."""
-    net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual)}
+    net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual),
+                  "reach_support": reach_support_level(float(a.reach_support_radius), env.feature_spec)}
     net = SuccessorFeatures(**net_config).to(device)
     loss = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),
                                 q_weight=float(a.q_loss_weight), return_bound=bool(a.return_bound),

@@ -1,6 +1,7 @@
 # Successor-feature DQN (Algorithm 1). Paper values: episodes (M) 50, gamma 0.9, lr 5e-4.
 widths: [8, 16, 32, 64]     # U-Net encoder widths (4 levels, 3 poolings); reasoning in the README
 residual: true              # Psi = phi(A) + U-Net output: the network learns only the future part
+reach_support_radius: 0.0   # > 0: the future reach is predicted only within this many block units of a target (bbrl/nets.py)
 gamma: 0.9
 lr: 5.0e-4
 batch_size: 32              # B

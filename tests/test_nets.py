@@ -1,0 +1,66 @@
+"""SuccessorFeatures' reach support: the future reach lives only near a target, and no reaching block is cut."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from bbrl import geometry as geo
+from bbrl.features import FeatureSpec, rasterize, task_image
+from bbrl.nets import SuccessorFeatures
+from bbrl.tasks import Task
+from bbrl.train import reach_support_level
+
+SPEC = FeatureSpec()
+
+
+def _nets(level):
+    torch.manual_seed(0)
+    free = SuccessorFeatures((4, 8), residual=True)
+    torch.nn.init.normal_(free.unet.head.weight)  # a non-zero future, so that the mask has something to cut
+    torch.nn.init.normal_(free.unet.head.bias)
+    masked = SuccessorFeatures((4, 8), residual=True, reach_support=level)
+    masked.load_state_dict(free.state_dict())
+    return free, masked
+
+
+def test_the_future_reach_is_kept_within_the_support_and_zero_outside():
+    task = Task("one", ((1.0, 3.0),))
+    xi = torch.from_numpy(task_image(task, SPEC))[None]
+    level = reach_support_level(2.2, SPEC)
+    free, masked = _nets(level)
+    state, action = torch.zeros(1, 64, 64), torch.zeros(1, 64, 64, dtype=torch.bool)
+    a, b = free(state, action, xi), masked(state, action, xi)
+    # pixel centres within 2.2 block units of (1, 3): kept; the rest of the reach channel: 0
+    xc, zc = SPEC.centres
+    near = torch.from_numpy((xc[None, :] - 1.0) ** 2 + (zc[:, None] - 3.0) ** 2 <= 2.2**2)
+    assert torch.equal(b[0, 0], a[0, 0])  # occupancy untouched
+    assert torch.equal(b[0, 1][near], a[0, 1][near])
+    assert bool((b[0, 1][~near] == 0).all()) and bool((a[0, 1][~near] != 0).any())
+
+
+@pytest.mark.parametrize("shape", geo.SHAPE_NAMES)
+def test_every_pixel_of_a_block_that_reaches_a_target_is_inside_the_support(shape):
+    # targets on every vertex and edge midpoint of the block, at several angles: the worst cases
+    level = reach_support_level(2.2, SPEC)
+    verts = np.asarray(geo.SHAPES[shape].vertices)
+    for theta in (0.0, math.pi / 6, math.pi / 2, math.pi):
+        poly = geo.transform(verts, 0.3, 4.0, theta)
+        points = np.concatenate([poly, (poly + np.roll(poly, -1, 0)) / 2])
+        image = rasterize(poly[None], SPEC)[0]
+        assert image.sum() > 20
+        for tx, tz in points:
+            field = task_image(Task("t", ((float(tx), float(tz)),)), SPEC)[1]
+            assert bool((field[image] >= level).all()), (shape, theta, tx, tz)
+
+
+def test_the_support_needs_the_field_target_channel_and_a_valid_radius():
+    assert reach_support_level(0.0, SPEC) is None
+    assert reach_support_level(2.0, SPEC) == pytest.approx(math.exp(-4.0 / 8.0))
+    with pytest.raises(ValueError, match="target_channel=field"):
+        reach_support_level(2.2, FeatureSpec(target_channel="marks"))
+    with pytest.raises(ValueError, match="reach_support_radius"):
+        reach_support_level(-1.0, SPEC)
+    with pytest.raises(ValueError, match="reach_support"):
+        SuccessorFeatures((4, 8), reach_support=1.5)
