@@ -233,7 +233,7 @@ def bench_stability(samples: int, seed: int, before: str | None = None) -> None:
     print(f"{'implementation':52s} {'median ms':>10s} {'cvxpy / this':>13s}")
     rows = [
         ("cvxpy, rebuilt per check (reference.is_stable)", med["cvxpy"]),
-        ("bbrl.stability.check(margin=False): validate+assemble+NNLS", med["check"]),
+        ("bbrl.stability.check(margin=False): validate+assemble+solve", med["check"]),
         ("StabilityContext.check_candidate (feasible-set path)", med["ctx"]),
         ("bbrl.stability.check(margin=True): + margin LP (pivots)", med["margin"]),
     ]
@@ -242,7 +242,7 @@ def bench_stability(samples: int, seed: int, before: str | None = None) -> None:
 
     old = load_revision(before) if before else None
     print()
-    bench_check_by_size(repeat=21, before=old)
+    bench_check_by_size(repeat=101, before=old)  # medians of many calls: the machines are shared
     print()
     bench_feasible(seed, before=old)
 
