@@ -55,6 +55,8 @@ class ProbeStep:
     q_solution: float
     q_argmax: float
     ret: float  # G: the discounted return the solution earns from this step on
+    reach_solution: float = 0.0  # the part of Q(sol) from Ψ's reach channel (B x the discounted targets it expects)
+    reach_ret: float = 0.0  # the part of G from reaching targets (B x the discounted targets the plan reaches)
 
 
 def _candidate_of(td: TensorDict, block: Block) -> int:
@@ -77,19 +79,26 @@ def probe(env: AssemblyEnv, policy: SuccessorFeaturePolicy, task_index: int, sol
     eps, policy.epsilon = policy.epsilon, 0.0
     try:
         td = env.reset(TensorDict({"task_index": torch.tensor(task_index)}, []))
-        rows: list[tuple[int, int, int, float, float]] = []
+        rows: list[tuple[int, int, int, float, float, float]] = []
         rewards: list[float] = []
+        bonuses: list[float] = []
         solved = False
+        bonus = float(env.feature_spec.reach_bonus)
         for t, block in enumerate(solution):
             policy(td)
             n = int(td["action_mask"].sum())
             k = _candidate_of(td, block)
             q = td["action_value"][:n]
             rank = int((q > q[k]).sum())
-            rows.append((t, n, rank, float(q[k]), float(q.max())))
+            with torch.no_grad():  # the reach channel's share of Q(sol): B x Σ Ψ_reach / (pixels per block area)
+                psi = policy.net(td["state"][None].float(), td["candidates"][k][None], td["task"][None],
+                                 td["candidate_ends"][k].reshape(1), td["candidate_reach"][k].reshape(1).float())
+            reach_q = bonus * float(psi[0, 1].sum()) / env.feature_spec.pixels_per_unit_area
+            rows.append((t, n, rank, float(q[k]), float(q.max()), reach_q))
             td["action"] = torch.tensor(k)
             td = env.step(td)
             rewards.append(float(td["next", "reward"]))
+            bonuses.append(bonus * float(td["candidate_reach"][k]))
             if bool(td["next", "done"]):
                 solved = int(td["next", "outcome"]) == 1
                 break
@@ -97,7 +106,9 @@ def probe(env: AssemblyEnv, policy: SuccessorFeaturePolicy, task_index: int, sol
     finally:
         policy.epsilon = eps
     returns = [sum(gamma**j * r for j, r in enumerate(rewards[i:])) for i in range(len(rewards))]
-    steps = [ProbeStep(t, n, rank, qs, qa, g) for (t, n, rank, qs, qa), g in zip(rows, returns, strict=True)]
+    reach = [sum(gamma**j * r for j, r in enumerate(bonuses[i:])) for i in range(len(bonuses))]
+    steps = [ProbeStep(t, n, rank, qs, qa, g, rq, rg)
+             for (t, n, rank, qs, qa, rq), g, rg in zip(rows, returns, reach, strict=True)]  # fmt: skip
     return steps, solved
 
 
@@ -172,10 +183,12 @@ def table(name: str, steps: list[ProbeStep], solved: bool) -> str:
     gap = [s.ret - s.q_solution for s in steps]
     lines = [f"{name}: {len(steps)} steps, {'solved' if solved else 'NOT solved'} by the stored plan; greedy "
              + (f"leaves it at steps {off}" if off else "follows it at every step")
-             + f"; mean G - Q(sol) {sum(gap) / len(gap):.2f}"]  # fmt: skip
+             + f"; mean G - Q(sol) {sum(gap) / len(gap):.2f}"
+             + f" (reach part {sum(s.reach_ret - s.reach_solution for s in steps) / len(steps):.2f})"]  # fmt: skip
     for s in steps:
         lines.append(f"  step {s.step:2d}: rank {s.rank:3d} of {s.n_candidates:3d}   Q(sol) {s.q_solution:7.2f}   "
-                     f"G {s.ret:7.2f}   Q(argmax) {s.q_argmax:7.2f}")  # fmt: skip
+                     f"G {s.ret:7.2f}   Q(argmax) {s.q_argmax:7.2f}   reach: Q {s.reach_solution:6.2f} "
+                     f"G {s.reach_ret:6.2f}")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -227,7 +240,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name}: the stored plan stored {args.copies}x, then {args.retain} policy iterations")
             for steps_done, steps in rows:
                 print(f"  after {steps_done:6d} Adam steps: ranks {[s.rank for s in steps]}   "
-                      f"G - Q(sol) {[round(s.ret - s.q_solution, 2) for s in steps]}")  # fmt: skip
+                      f"G - Q(sol) {[round(s.ret - s.q_solution, 2) for s in steps]}   of which reach "
+                      f"{[round(s.reach_ret - s.reach_solution, 2) for s in steps]}")  # fmt: skip
         if not args.tasks:
             print("python -m bbrl.probe: --retain needs --tasks", file=sys.stderr)
             return 2

@@ -26,6 +26,11 @@ def test_an_untrained_residual_net_values_each_step_at_its_immediate_reward():
     assert steps[-1].q_solution > 7.0  # the block that reaches the target earns the bonus B = 8 (less its field cost)
     for s in steps:
         assert s.q_argmax >= s.q_solution and (s.rank == 0) == (s.q_argmax == pytest.approx(s.q_solution))
+    # the reach shares: only the last block reaches (B = 8); the untrained future expects nothing
+    last = len(steps) - 1
+    for s in steps:
+        assert s.reach_ret == pytest.approx(8.0 * gamma ** (last - s.step))
+        assert s.reach_solution == pytest.approx(8.0 if s.step == last else 0.0, abs=1e-4)
 
 
 def test_the_command_names_an_unknown_task(tmp_path, capsys):
