@@ -36,7 +36,9 @@ Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`
 the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach``/
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
 ``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound`` (given, the output also holds ``q_error``, each
-sample's ``|⟨Ψθ − Y, w⟩|``), ``return_image`` with ``return_bound``, ``weight`` per-sample loss weights (optional).
+sample's ``|⟨Ψθ − Y, w⟩|``), ``return_image`` with ``return_bound``, ``weight`` per-sample loss weights (optional), ``next_successor`` Ψ_eval(S', A') computed beforehand
+(optional; only with ``target_eval="target"``, where it stays fixed for a target period: the trainer
+computes it once per working set instead of once per Adam step).
 
 ``loss_reach`` (``reach_count_weight > 0``, not in the paper, off by default): ``reach_count_weight ·
 mean ((Σ_pixels (Ψ_reach − Y_reach)) / reach_unit)²``, the error of the discounted number of targets
@@ -92,6 +94,7 @@ class SuccessorFeatureLoss(LossModule):
         discount: str = "discount"
         return_image: str = "return_image"
         weight: str = "weight"
+        next_successor: str = "next_successor"
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -136,11 +139,12 @@ class SuccessorFeatureLoss(LossModule):
         psi = self._successor(self.value_network_params, state, action, task, tensordict.get(k.action_ends, None),
                               reach)  # fmt: skip
         with torch.no_grad():
-            params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
-            psi_next = self._successor(params.detach(), tensordict.get(k.next_state),
-                                       tensordict.get(k.next_action_image), task,
-                                       tensordict.get(k.next_action_ends, None),
-                                       tensordict.get(k.next_action_reach, None))  # fmt: skip
+            psi_next = tensordict.get(k.next_successor, None)
+            if psi_next is None:
+                psi_next = self.next_successor(tensordict)
+            elif self.target_eval != "target":
+                raise ValueError("a precomputed next_successor is only valid with target_eval='target' (the online "
+                                 "network changes with every step)")  # fmt: skip
             live = (~tensordict.get(k.terminal).reshape(-1).bool()).float()[:, None, None, None]
             # n-step targets (replay's target_image, discount); one-step: φ(S, A) and γ.
             head = tensordict.get(k.target_image, None)
@@ -186,6 +190,15 @@ class SuccessorFeatureLoss(LossModule):
             },
             batch_size=[],
         )
+
+    @torch.no_grad()
+    def next_successor(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``Ψ_eval(S', A', T)`` of a batch (before the terminal mask); constant over a target period with ``target``."""
+        k = self._keys()
+        params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
+        return self._successor(params.detach(), tensordict.get(k.next_state), tensordict.get(k.next_action_image),
+                               tensordict.get(k.task), tensordict.get(k.next_action_ends, None),
+                               tensordict.get(k.next_action_reach, None))  # fmt: skip
 
     @torch.no_grad()
     def next_actions(

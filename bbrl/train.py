@@ -260,14 +260,24 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
             # iteration's samples from one uniform working set and compute its A' once.
             pool = replay.sample(int(a.working_set))
             refresh(pool)
+        pool_next = None
+        if pool is not None and a.target_eval == "target":
+            # Ψ(S', A') by the target network is fixed until θ̄ ← θ: once per working set, not per step
+            with timers("update"):
+                pool_next = torch.cat([learner.loss.next_successor(replay.loss_batch(pool[i : i + chunk], *images)
+                                                                   .to(device)) for i in range(0, len(pool), chunk)])
         for _ in range(int(a.n_optim_iter)):
             if pool is None:
                 batch = replay.sample()
                 refresh(batch)
             else:
-                batch = pool[torch.randint(len(pool), (batch_size,), generator=replay.generator)]
+                rows = torch.randint(len(pool), (batch_size,), generator=replay.generator)
+                batch = pool[rows]
             with timers("update"):
-                out = learner.loss(replay.loss_batch(batch, *images).to(device))
+                td = replay.loss_batch(batch, *images).to(device)
+                if pool_next is not None:
+                    td["next_successor"] = pool_next[rows.to(pool_next.device)]
+                out = learner.loss(td)
                 if replay.prioritized:
                     replay.update_priority(batch["index"], out["q_error"].cpu())
                 learner.optimizer.zero_grad(set_to_none=True)

@@ -87,31 +87,42 @@ def test_the_loss_weighs_each_sample_and_reports_its_error_in_q_units():
     assert float(loss(td)["loss_sf"]) == pytest.approx((per_sample[0] + 0.25 * per_sample[1]) / 2)
 
 
-def test_update_feeds_each_batch_error_back_as_its_priority():
+class _Noop:
+    def step(self):
+        pass
+
+
+def _learner(replay, loss):
+    """The parts of a Learner that update() touches; lr = 0, so the network stays as it was."""
+
+    class L:
+        pass
+
+    learner = L()
+    learner.replay, learner.loss = replay, loss
+    learner.optimizer = torch.optim.SGD(loss.parameters(), lr=0.0)
+    learner.diagnostics = defaultdict(list)
+    learner.grad_steps, learner.target_version = 0, 0
+    learner.target_updater = _Noop()
+    return learner
+
+
+def _agent(**kw):
     from omegaconf import OmegaConf
 
+    base = {"batch_size": 4, "candidate_chunk": 8, "n_policy_iter": 1, "n_optim_iter": 3, "working_set": 0,
+            "grad_clip": 0.0, "target_eval": "online"}  # fmt: skip
+    return OmegaConf.create({**base, **kw})
+
+
+def test_update_feeds_each_batch_error_back_as_its_priority():
     from bbrl.train import Timers, update
 
     replay = _replay(alpha=0.01)  # nearly uniform: every slot is drawn in 12 draws
     replay.add_episode(_play(TASK, BLOCKS), version=0)
     loss = SuccessorFeatureLoss(ScaledAction(0.5), gamma=0.9)
-
-    class L:  # the parts of a Learner that update() touches
-        pass
-
-    learner = L()
-    learner.replay, learner.loss = replay, loss
-    learner.optimizer = torch.optim.SGD(loss.parameters(), lr=0.0)  # nothing changes: errors stay as measured
-    learner.diagnostics = defaultdict(list)
-    learner.grad_steps, learner.target_version = 0, 0
-
-    class Noop:
-        def step(self):
-            pass
-
-    learner.target_updater = Noop()
-    a = OmegaConf.create({"batch_size": 4, "candidate_chunk": 8, "n_policy_iter": 1, "n_optim_iter": 3,
-                          "working_set": 0, "grad_clip": 0.0})  # fmt: skip
+    learner = _learner(replay, loss)
+    a = _agent()
     fields = torch.zeros(1, 2, 64, 64)
     fields[0, 0] = -1.0  # every occupied pixel costs 1
     update(learner, a, (replay.task_images, fields), torch.device("cpu"), Timers())
@@ -137,3 +148,39 @@ def test_the_sample_is_a_tensordict_of_stored_rows():
     stored = replay.buffer[sample["index"]]
     assert torch.equal(sample["state"], stored["state"]) and torch.equal(sample["action_image"],
                                                                           stored["action_image"])  # fmt: skip
+
+
+def test_with_target_evaluation_the_working_sets_next_successors_are_computed_once_and_give_the_same_losses():
+    from bbrl.train import Timers, update
+
+    replay = _replay()
+    replay.add_episode(_play(TASK, BLOCKS), version=0)
+    loss = SuccessorFeatureLoss(ScaledAction(0.5), gamma=0.9, target_eval="target")
+    from torchrl.objectives import HardUpdate
+
+    HardUpdate(loss, value_network_update_interval=1)
+    with torch.no_grad():
+        loss.target_value_network_params["module", "scale"].fill_(2.0)  # target differs from online
+    learner = _learner(replay, loss)
+    fields = torch.zeros(1, 2, 64, 64)
+    fields[0, 0] = -1.0
+    start = replay.generator.get_state()
+    losses, _ = update(learner, _agent(working_set=6, n_optim_iter=4, target_eval="target"),
+                       (replay.task_images, fields), torch.device("cpu"), Timers())  # fmt: skip
+    # the same draws, each batch's loss computed with Ψ(S', A') evaluated inside the loss
+    replay.generator.set_state(start)
+    pool = replay.sample(6)
+    expected = []
+    for _ in range(4):
+        batch = pool[torch.randint(6, (4,), generator=replay.generator)]
+        expected.append(float(loss(replay.loss_batch(batch, replay.task_images, fields))["loss_sf"]))
+    assert losses == pytest.approx(expected, rel=1e-6)
+    assert len(set(round(x, 9) for x in losses)) > 1  # the batches differ
+
+
+def test_a_precomputed_next_successor_is_refused_with_online_evaluation():
+    loss = SuccessorFeatureLoss(ScaledAction(0.5), gamma=0.9)
+    td = batch([False])
+    td["next_successor"] = torch.zeros(1, 2, 4, 4)
+    with pytest.raises(ValueError, match="target_eval='target'"):
+        loss(td)
