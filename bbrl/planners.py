@@ -24,9 +24,10 @@ from tensordict.nn import TensorDictModuleBase
 
 from bbrl import features
 from bbrl.assembly import Assembly, Physics
+from bbrl.backend import PlacementNoise
 from bbrl.env import blocks_from_params
-from bbrl.geometry import SHAPE_NAMES, SHAPES, Block
-from bbrl.search import best_plan
+from bbrl.geometry import Block
+from bbrl.search import ClosedLoopSnap, EngineCheck, Noise, SearchResult, best_plan, nearest_candidate
 from bbrl.tasks import Task
 from bbrl.world import DEFAULT_SETTINGS, EngineSettings
 
@@ -34,6 +35,11 @@ log = logging.getLogger(__name__)
 
 #: How deep (block units) the beam planner covers targets when it can: 4 σ of the paper's placement noise.
 REACH_MARGIN = 0.1
+#: The placement noise the beam planner makes its plans robust to: the paper's (Table 1; bbrl.certify).
+PLAN_NOISE = PlacementNoise(xz=0.025, theta_deg=1.0)
+#: How far (|dx| + |dz|, block units) a drifted block may lie from its plan in the closed-loop noise check:
+#: half the offset step (0.5), so the nearest candidate is still the planned placement on its drifted face.
+SNAP_TOLERANCE = 0.25
 
 
 class _RowPolicy(TensorDictModuleBase):
@@ -41,6 +47,38 @@ class _RowPolicy(TensorDictModuleBase):
 
     in_keys: list = ["action_mask"]
     out_keys: list = ["action"]
+
+    def _robust(self, task_index: int, state: Assembly, plan: SearchResult) -> SearchResult:
+        """``plan``, or a plan at most one block longer that is robust to :attr:`noise` where ``plan`` is not.
+
+        Robust: it stands in ``noise_fraction`` of ``noise_draws`` closed-loop noisy replays in the
+        engine from ``state`` (:class:`bbrl.search.ClosedLoopSnap`). The search for a robust plan
+        runs only when ``plan`` is not robust itself, and not again in an episode after a replan
+        found none (on t04 and t11 each such search costs 10-30 s).
+        """
+        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
+            return plan
+        if len(state) == 0:
+            self._fragile.discard(task_index)
+        elif task_index in self._fragile:
+            return plan
+        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
+        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
+        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
+                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
+        check = EngineCheck(self.engine, state.blocks, self.noise, self.noise_draws, self.noise_fraction, snap=snap)
+        if check.stands(plan.blocks):
+            return plan
+        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
+                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
+                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap,
+                      max_blocks=min(len(plan.blocks) + 1, state.task.max_blocks))  # fmt: skip
+        if r.solved and r.stands:
+            self.robust_replans += 1
+            return r
+        if len(state) > 0:
+            self._fragile.add(task_index)
+        return plan
 
     def choose(self, td: TensorDictBase) -> int:
         raise NotImplementedError
@@ -69,6 +107,19 @@ class RandomPolicy(_RowPolicy):
         super().__init__()
         self._rng = np.random.default_rng(seed)
 
+    def _robust_plan(self, state: Assembly):
+        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
+        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
+            return None
+        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
+        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
+        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
+                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
+        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
+                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
+                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
+        return r if r.solved and r.stands else None
+
     def choose(self, td: TensorDictBase) -> int:
         return int(self._rng.choice(_feasible_indices(td)))
 
@@ -77,6 +128,19 @@ class GreedyPolicy(_RowPolicy):
     """The feasible placement with the largest immediate reward ``⟨φ(S, A), w(T)⟩`` (ties: lowest index)."""
 
     in_keys: list = ["action_mask", "candidates", "reward_field", "candidate_reach"]
+
+    def _robust_plan(self, state: Assembly):
+        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
+        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
+            return None
+        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
+        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
+        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
+                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
+        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
+                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
+                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
+        return r if r.solved and r.stands else None
 
     def choose(self, td: TensorDictBase) -> int:
         idx = torch.as_tensor(_feasible_indices(td))
@@ -108,6 +172,12 @@ class BeamPolicy(_RowPolicy):
         reach_margin: Plans cover every target with this margin (block units) when they can
             (:func:`bbrl.search.reach_points`): a target on a block's edge or corner is lost to the
             smallest placement error, and the closed loop then stacks block after block beside it.
+        noise: The placement noise plans are made robust to (``None`` or ``noise_draws=0``: none). A plan
+            that does not stand in ``noise_fraction`` of ``noise_draws`` closed-loop noisy replays in the
+            engine from the observed state (each block commanded on the drifted structure as
+            :meth:`choose` would, or a replan on the drifted structure: :class:`bbrl.search.ClosedLoopSnap`
+            within :data:`SNAP_TOLERANCE`) is replaced by one at most a block longer that does, if the
+            search finds one.
     """
 
     # candidates and reward_field: for the greedy fallback when no plan reaches the targets
@@ -123,8 +193,12 @@ class BeamPolicy(_RowPolicy):
         plan_angle_tolerance_deg: float = 0.01,
         engine: EngineSettings | None = DEFAULT_SETTINGS,
         reach_margin: float = REACH_MARGIN,
+        noise: Noise | None = PLAN_NOISE,
+        noise_draws: int = 10,
+        noise_fraction: float = 0.8,
     ) -> None:
         super().__init__()
+        self.noise, self.noise_draws, self.noise_fraction = noise, int(noise_draws), float(noise_fraction)
         self.tasks = list(tasks)
         self.physics = physics
         self.width = int(width)
@@ -134,11 +208,16 @@ class BeamPolicy(_RowPolicy):
         self.reach_margin = float(reach_margin)
         self._plans: dict[int, tuple[Block, ...]] = {}
         self._hopeless: set[int] = set()  # tasks whose last replan found no plan
+        self._fragile: set[int] = set()  # tasks with no plan robust to the noise found in this episode
         self.replans = 0
         #: How often no plan reached the targets from an observed state (logged each time) ...
         self.no_plan = 0
         #: ... and where: (task name, number of observed blocks), in order.
         self.no_plan_states: list[tuple[str, int]] = []
+        #: How often the first plan was not robust to the noise and a robust one replaced it ...
+        self.robust_replans = 0
+        #: ... and how often the plan taken falls in the engine even when placed exactly (logged each time).
+        self.falling_plans = 0
 
     def plan(self, task_index: int, state: Assembly, replan: bool = False) -> tuple[Block, ...]:
         """The plan for the task (a whole assembly); made from ``state`` when there is none yet or ``replan``.
@@ -157,6 +236,8 @@ class BeamPolicy(_RowPolicy):
             r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
                           reach_margin=0.0 if hopeless else self.reach_margin,
                           max_width=self.width if hopeless else None)  # fmt: skip
+            if r.solved and not hopeless:
+                r = self._robust(task_index, state, r)
             self._hopeless.discard(task_index)
             if not r.solved:
                 self._hopeless.add(task_index)
@@ -168,10 +249,27 @@ class BeamPolicy(_RowPolicy):
                 self.no_plan_states.append((state.task.name, len(state)))
                 plan = state.blocks
             else:
+                if r.stands is False:
+                    log.warning("beam planner: the plan for %s from %d observed blocks falls in the engine "
+                                "(no plan found stands)", state.task.name, len(state))  # fmt: skip
+                    self.falling_plans += 1
                 plan = r.blocks
             self._plans[task_index] = plan
             self.replans += 1
         return plan
+
+    def _robust_plan(self, state: Assembly):
+        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
+        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
+            return None
+        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
+        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
+        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
+                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
+        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
+                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
+                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
+        return r if r.solved and r.stands else None
 
     def choose(self, td: TensorDictBase) -> int:
         idx = _feasible_indices(td)
@@ -183,21 +281,7 @@ class BeamPolicy(_RowPolicy):
             plan = self.plan(t, state, replan=attempt == 1)
             if len(plan) <= n:  # no plan reaches the targets (logged in plan()): the best immediate reward
                 return GreedyPolicy().choose(td)
-            best, dist = _nearest(params, plan[n])
-            sym = SHAPES[plan[n].shape].symmetry_deg  # a square turned by 90 degrees is the same block
-            turn = abs(((params[best, 3] - plan[n].pose.theta + sym / 2) % sym) - sym / 2)
+            best, dist, turn = nearest_candidate(params, plan[n])
             if (dist <= max(self.plan_tolerance, 1e-6) and turn <= self.plan_angle_tolerance_deg) or attempt == 1:
                 return int(idx[best])
         raise AssertionError("unreachable")
-
-
-def _nearest(params: np.ndarray, block: Block) -> tuple[int, float]:
-    """Index of the candidate row ``(shape, x, z, theta)`` closest to ``block``, and its position distance."""
-    same = params[:, 0] == SHAPE_NAMES.index(block.shape)
-    d = np.abs(params[:, 1] - block.pose.x) + np.abs(params[:, 2] - block.pose.z)
-    d_theta = np.abs(((params[:, 3] - block.pose.theta + 180.0) % 360.0) - 180.0) / 360.0
-    d = np.where(same, d, np.inf)
-    best = int(np.argmin(d + d_theta))
-    if not np.isfinite(d[best]):
-        return 0, float("inf")
-    return best, float(d[best])

@@ -143,6 +143,53 @@ class Noise(Protocol):
     def apply(self, block: Block, rng: np.random.Generator) -> Block: ...
 
 
+class Snap(Protocol):
+    """Where the closed loop commands a planned block on a settled (drifted) structure; ``None``: nowhere near."""
+
+    def __call__(self, settled: tuple[Block, ...], planned: Block) -> Block | None: ...
+
+
+def nearest_candidate(params: Array, block: Block) -> tuple[int, float, float]:
+    """The candidate row ``(shape, x, z, theta)`` closest to ``block``: ``(index, distance, turn in degrees)``.
+
+    Distance is ``|dx| + |dz|`` (infinite when no row has the block's shape); the turn is taken
+    modulo the shape's symmetry (a square turned by 90 degrees is the same block).
+    """
+    same = params[:, 0] == geo.SHAPE_NAMES.index(block.shape)
+    d = np.abs(params[:, 1] - block.pose.x) + np.abs(params[:, 2] - block.pose.z)
+    d_theta = np.abs(((params[:, 3] - block.pose.theta + 180.0) % 360.0) - 180.0) / 360.0
+    d = np.where(same, d, np.inf)
+    best = int(np.argmin(d + d_theta))
+    if not np.isfinite(d[best]):
+        return 0, float("inf"), float("inf")
+    sym = geo.SHAPES[block.shape].symmetry_deg
+    turn = abs(((params[best, 3] - block.pose.theta + sym / 2) % sym) - sym / 2)
+    return best, float(d[best]), float(turn)
+
+
+@dataclass(frozen=True)
+class ClosedLoopSnap:
+    """Where the closed loop (:class:`bbrl.planners.BeamPolicy`) commands a planned block.
+
+    The feasible candidate of the settled structure nearest to it, if within ``tolerance``
+    (block units) and ``angle_tolerance_deg``.
+    """
+
+    task: Task
+    physics: Physics
+    tolerance: float = 0.1
+    angle_tolerance_deg: float = 5.0
+
+    def __call__(self, settled: tuple[Block, ...], planned: Block) -> Block | None:
+        c = Assembly(self.task, tuple(settled)).feasible(self.physics).candidates
+        if len(c) == 0:
+            return None
+        i, dist, turn = nearest_candidate(np.column_stack([c.shape, c.pose]), planned)
+        if dist > self.tolerance or turn > self.angle_tolerance_deg:
+            return None
+        return c.placement(i).block
+
+
 class EngineCheck:
     """Whether a plan stands in the rigid-body engine (:mod:`bbrl.world`) after every placement.
 
@@ -151,7 +198,11 @@ class EngineCheck:
     settled. With ``noise`` and ``draws > 0``, the plan must also stand in at least
     ``min_fraction`` of ``draws`` open-loop noisy replays (each block released at its planned
     pose plus one draw; draw ``d`` of block ``k`` comes from the seed ``(seed, d, k)``, so every
-    plan meets the same draws). The task's obstacles are not in the engine world: they are
+    plan meets the same draws). With ``snap`` (:class:`ClosedLoopSnap`) the noisy replays are closed
+    loop: each block is commanded where the closed loop would put it on the drifted structure
+    (the feasible candidate nearest to the planned block), and a block with no such candidate
+    counts as a failed draw (a drift that uncovers a target does not: the closed loop goes on
+    building). The task's obstacles are not in the engine world: they are
     regions to keep clear, not supports (as in :func:`bbrl.certify.stands`; a t13 keystone that
     slid onto its obstacle would otherwise count as standing). Settled states are cached by
     draw and plan prefix, so plans that share a prefix share its settles (a world reset to a
@@ -159,9 +210,11 @@ class EngineCheck:
     """
 
     def __init__(self, settings: EngineSettings, start: tuple[Block, ...] = (), noise: Noise | None = None,
-                 draws: int = 0, min_fraction: float = 0.9, seed: int = 0) -> None:  # fmt: skip
+                 draws: int = 0, min_fraction: float = 0.9, seed: int = 0,
+                 snap: Snap | None = None) -> None:  # fmt: skip
         self.settings = settings
         self.noise, self.draws, self.min_fraction, self.seed = noise, int(draws), float(min_fraction), int(seed)
+        self.snap = snap
         self._start = len(start)
         self._settled: dict[tuple[int, tuple[Block, ...]], tuple[Block, ...] | None] = {}
         self._root = tuple(start)
@@ -196,10 +249,16 @@ class EngineCheck:
         world.reset(settled)
         for j in range(max(k, self._start), len(blocks)):
             self.placements += 1
-            noisy = None
+            command, noisy = blocks[j], None
             if draw >= 0 and self.noise is not None:
-                noisy = self.noise.apply(blocks[j], np.random.default_rng((self.seed, draw, j)))
-            fell = world.place(blocks[j], noisy).collapsed
+                if self.snap is not None:
+                    snapped = self.snap(world.blocks, blocks[j])
+                    if snapped is None:  # the closed loop would have to plan again: not this plan
+                        self._settled[(draw, blocks[: j + 1])] = None
+                        return False
+                    command = snapped
+                noisy = self.noise.apply(command, np.random.default_rng((self.seed, draw, j)))
+            fell = world.place(command, noisy).collapsed
             self._settled[(draw, blocks[: j + 1])] = None if fell else world.blocks
             if fell:
                 return False
@@ -475,6 +534,8 @@ def best_plan(
     noise: Noise | None = None,
     draws: int = 0,
     min_fraction: float = 0.9,
+    snap: Snap | None = None,
+    max_blocks: int | None = None,
 ) -> SearchResult:
     """The best plan of three searches: standing in the engine, fewest blocks, unless one more buys margin.
 
@@ -487,18 +548,20 @@ def best_plan(
     With ``reach_margin`` every target must be covered with that margin
     (:func:`reach_points`; no wider beam); when no plan does, the searches run again without it. With
     ``noise`` and ``draws``, a standing plan must also stand in ``min_fraction`` of that many
-    open-loop noisy replays (:class:`EngineCheck`).
+    noisy replays (:class:`EngineCheck`; closed loop with ``snap``). ``max_blocks`` limits the beams'
+    depth (default: the task's budget; the greedy rollout keeps the budget).
     """
     check = None
     if engine is not None:
-        check = EngineCheck(engine, () if start is None else start.blocks, noise, draws, min_fraction)
+        check = EngineCheck(engine, () if start is None else start.blocks, noise, draws, min_fraction, snap=snap)
     greedy = greedy_reward(task, physics, start=start, engine=check, reach_margin=reach_margin)
     runs: list[SearchResult] = []
     # a wider beam for a deep reach would double the cost on tasks that have none (t06, t11)
     w, top = width, width if reach_margin > 0 else 2 * width if max_width is None else max_width
     while True:
-        runs += [beam_search(task, physics, width=w, start=start, engine=check, reach_margin=reach_margin),
-                 beam_search(task, physics, width=w, per_parent=w, start=start, engine=check,
+        runs += [beam_search(task, physics, width=w, max_blocks=max_blocks, start=start, engine=check,
+                             reach_margin=reach_margin),
+                 beam_search(task, physics, width=w, max_blocks=max_blocks, per_parent=w, start=start, engine=check,
                              reach_margin=reach_margin)]  # fmt: skip
         if any(r.solved and r.stands is not False for r in [*runs, greedy]) or 2 * w > top:
             break
@@ -506,7 +569,8 @@ def best_plan(
     runs.append(greedy)
     best = _most_robust(runs)
     if not best.solved and reach_margin > 0:
-        shallow = best_plan(task, physics, width, start, engine, max_width, 0.0, noise, draws, min_fraction)
+        shallow = best_plan(task, physics, width, start, engine, max_width, 0.0, noise, draws, min_fraction, snap,
+                            max_blocks)  # fmt: skip
         return dataclasses.replace(shallow, expanded=shallow.expanded + sum(r.expanded for r in runs),
                                    seconds=shallow.seconds + sum(r.seconds for r in runs))  # fmt: skip
     return SearchResult(best.task, best.solved, best.blocks, best.margin, sum(r.expanded for r in runs),

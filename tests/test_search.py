@@ -9,6 +9,7 @@ from bbrl.config import physics_preset
 from bbrl.geometry import Block, Pose
 from bbrl.placements import ActionSet
 from bbrl.search import (
+    ClosedLoopSnap,
     EngineCheck,
     SearchResult,
     _most_robust,
@@ -107,3 +108,29 @@ def test_noisy_engine_check_fails_a_plan_that_stands_exactly_but_falls_under_noi
     lenient = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=20, min_fraction=0.2)
     assert exact.stands(plan) and strict.stands_exactly(plan)
     assert not strict.stands(plan) and lenient.stands(plan)
+
+
+def test_closed_loop_snap_commands_the_planned_block_on_the_drifted_structure_or_nowhere():
+    task = Task("column", targets=((0.0, 1.8),))
+    drifted = (Block("square", Pose(0.08, 0.5, 0.0)),)  # the first block landed 0.08 to the right
+    snap = ClosedLoopSnap(task, ROBUST, tolerance=0.25)
+    on_top = snap(drifted, Block("square", Pose(0.0, 1.5, 0.0)))
+    assert on_top is not None and np.allclose([on_top.pose.x, on_top.pose.z], [0.08, 1.5])
+    assert snap(drifted, Block("square", Pose(3.0, 5.5, 0.0))) is None  # nothing feasible near it
+    assert ClosedLoopSnap(task, ROBUST, tolerance=0.05)(drifted, Block("square", Pose(0.0, 1.5, 0.0))) is None
+
+
+def test_closed_loop_noisy_check_fails_a_draw_that_the_loop_could_not_follow():
+    from bbrl.backend import PlacementNoise
+
+    plan = tuple(Block("square", Pose(0.0, 0.5 + k, 0.0)) for k in range(2))
+    noise = PlacementNoise(xz=0.01)
+
+    class Nowhere:
+        def __call__(self, settled, planned):
+            return None if settled else planned  # the first block is placed, the second finds no candidate
+
+    assert EngineCheck(DEFAULT_SETTINGS, noise=noise, draws=4, min_fraction=1.0).stands(plan)
+    assert not EngineCheck(DEFAULT_SETTINGS, noise=noise, draws=4, min_fraction=0.25, snap=Nowhere()).stands(plan)
+    snap = ClosedLoopSnap(Task("column", targets=((0.0, 1.8),)), ROBUST)
+    assert EngineCheck(DEFAULT_SETTINGS, noise=noise, draws=4, min_fraction=1.0, snap=snap).stands(plan)
