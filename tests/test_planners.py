@@ -49,7 +49,8 @@ def test_policies_handle_batched_tensordicts():
 def test_beam_policy_solves_t13_with_as_few_blocks_as_the_known_solution():
     task = TASKS["t13_keystone"]
     env = AssemblyEnv([task])
-    r = run_episode(env, BeamPolicy([task], width=32), 0)
+    # exact placement: no noise to be robust to (the closed-loop noise check may take one block more, and costs)
+    r = run_episode(env, BeamPolicy([task], width=32, noise=None), 0)
     assert r.solved and r.n_blocks == len(SOLUTIONS[task.name])
 
 
