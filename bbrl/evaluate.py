@@ -50,6 +50,7 @@ def make_policy(
     beam_width: int,
     plan_tolerance: float,
     plan_angle_tolerance_deg: float,
+    plan_noise_draws: int,
     checkpoint: str | None,
     device: str,
     feature_spec: FeatureSpec | None = None,
@@ -64,6 +65,7 @@ def make_policy(
         beam_width: The beam planner's width.
         plan_tolerance: The beam planner keeps its plan while every observed block is this close to it.
         plan_angle_tolerance_deg: ... and turned by at most this much.
+        plan_noise_draws: The beam planner's closed-loop noisy engine replays a plan must survive (0: none).
         checkpoint: A policy file (``policy.pt``), a training checkpoint or a run directory (``checkpoint`` only).
         device: Where the trained network runs (``checkpoint`` only).
         feature_spec: The env's features; a trained policy with other features is refused (``checkpoint`` only).
@@ -74,7 +76,7 @@ def make_policy(
         return GreedyPolicy()
     if name == "beam":
         return BeamPolicy(tasks, physics, width=beam_width, plan_tolerance=plan_tolerance,
-                          plan_angle_tolerance_deg=plan_angle_tolerance_deg)  # fmt: skip
+                          plan_angle_tolerance_deg=plan_angle_tolerance_deg, noise_draws=plan_noise_draws)  # fmt: skip
     if name == "checkpoint":
         if not checkpoint:
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a .pt file or a training run directory)")
@@ -88,7 +90,8 @@ def policy_from(cfg: DictConfig, tasks: list[Task], physics: Physics) -> TensorD
     """The policy an evaluate or deploy config describes (:func:`make_policy` with its settings)."""
     return make_policy(str(cfg.policy), tasks, physics, seed=int(cfg.seed), beam_width=int(cfg.beam_width),
                        plan_tolerance=float(cfg.plan_tolerance),
-                       plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg), checkpoint=cfg.checkpoint,
+                       plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg),
+                       plan_noise_draws=int(cfg.plan_noise_draws), checkpoint=cfg.checkpoint,
                        device=str(cfg.device), feature_spec=config.features_from(cfg.features))  # fmt: skip
 
 

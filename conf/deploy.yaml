@@ -17,6 +17,8 @@ beam_width: 64
 plan_tolerance: 0.1    # block units: the planner follows its plan while the next planned block has a feasible
                        # candidate this close in the observed state (placement noise: 0.025), else plans again
 plan_angle_tolerance_deg: 5.0  # degrees: ... and turned by at most this much
+plan_noise_draws: 10   # beam: a plan must stand in 8 of 10 closed-loop replays at the paper's placement noise
+                       # (bbrl/planners.py), else one at most a block longer that does replaces it; 0: off
 frames: true
 progress: true         # a progress bar over the episodes when stderr is a terminal
 device: cpu

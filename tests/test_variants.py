@@ -42,7 +42,7 @@ def test_every_benchmark_solution_transformed_solves_the_transformed_task():
         for v in kept:
             name = v.name.split("~")[0]
             if not sols.get(name):
-                continue  # a task with no stored solution (t06)
+                continue  # a task with no stored solution (none since t06's redesign)
             blocks = [transform_block(b, transform) for b in sols[name]]
             assert solution_is_feasible(v, blocks, physics), (transform, v.name)
     assert len(variants(tasks, "mirror", sols)[0]) == len(tasks)  # mirroring never leaves the space
