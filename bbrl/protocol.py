@@ -157,14 +157,17 @@ def _flatten(tree: object, prefix: str = "") -> dict[str, object]:
 
 
 def config_change(config: dict, reference: dict) -> list[str]:
-    """``key=value`` for every setting of ``config`` that differs from ``reference`` (logging etc. ignored)."""
+    """``key=value`` for every setting of ``config`` that differs from ``reference`` (logging etc. ignored).
+
+    ``key=(absent)``: ``config`` lacks the setting; ``key=value (new)``: ``reference`` predates it.
+    """
     a, b = _flatten(config), _flatten(reference)
     keys = sorted(
         k
         for k in set(a) | set(b)
         if not k.startswith(_NOT_A_CHANGE) and k.rsplit(".", 1)[-1] != "seed" and a.get(k) != b.get(k)
     )  # a component's own seed follows the run's seed
-    return [f"{k}={a.get(k, '(absent)')}" for k in keys]
+    return [f"{k}={a[k]} (new)" if k not in b else f"{k}={a.get(k, '(absent)')}" for k in keys]
 
 
 def _cell(run: Run, episode: int) -> str:
@@ -230,6 +233,7 @@ def tables(seeds: dict[str, Run], ablations: dict[str, Run]) -> str:
         lines += [
             "",
             f"Ablations (change from seed {next(iter(seeds))}'s configuration, computed from the resolved configs; "
+            "(new): a setting that configuration predates, at the value the ablation ran with; "
             "compare over the same episodes):",
             "",
             "| run | change | episodes | after 10 | after 50 | best | mean solved over its episodes "

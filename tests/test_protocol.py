@@ -53,7 +53,8 @@ def test_the_change_of_an_ablation_is_computed_from_the_configs_ignoring_logging
     ref = {"seed": 0, "logger": {"record": "none"}, "agent": {"gamma": 0.9, "hindsight": True}}
     other = {"seed": 3, "logger": {"record": "every"}, "agent": {"gamma": 0.8, "hindsight": True}, "new": 1,
              "env": {"backend": {"seed": 3}}}  # fmt: skip
-    assert config_change(other, ref) == ["agent.gamma=0.8", "new=1"]
+    assert config_change(other, ref) == ["agent.gamma=0.8", "new=1 (new)"]
+    assert config_change(ref, other) == ["agent.gamma=0.9", "new=(absent)"]
     assert config_change(ref, ref) == []
 
 
