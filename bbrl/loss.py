@@ -36,9 +36,10 @@ Batch keys (``_AcceptedKeys``): ``state`` ψ(S), ``action_image`` φ(A), ``task`
 the network's future part (:class:`bbrl.nets.SuccessorFeatures`), ``action_reach``/
 ``next_action_reach``: how many targets A (A') newly reaches (φ's reach channel);
 ``reward_field`` w(T) when ``q_weight > 0`` or ``return_bound`` (given, the output also holds ``q_error``, each
-sample's ``|⟨Ψθ − Y, w⟩|``), ``return_image`` with ``return_bound``, ``weight`` per-sample loss weights (optional), ``next_successor`` Ψ_eval(S', A') computed beforehand
-(optional; only with ``target_eval="target"``, where it stays fixed for a target period: the trainer
-computes it once per working set instead of once per Adam step).
+sample's ``|⟨Ψθ − Y, w⟩|``), ``return_image`` with ``return_bound``, ``weight`` per-sample loss weights
+(optional), ``next_successor`` Ψ_eval(S', A') computed beforehand (optional; only with
+``target_eval="target"``, where it stays fixed for a target period: the trainer computes it once per
+working set instead of once per Adam step).
 
 ``loss_reach`` (``reach_count_weight > 0``, not in the paper, off by default): ``reach_count_weight ·
 mean ((Σ_pixels (Ψ_reach − Y_reach)) / reach_unit)²``, the error of the discounted number of targets
@@ -193,7 +194,7 @@ class SuccessorFeatureLoss(LossModule):
 
     @torch.no_grad()
     def next_successor(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """``Ψ_eval(S', A', T)`` of a batch (before the terminal mask); constant over a target period with ``target``."""
+        """``Ψ_eval(S', A', T)`` of a batch (before the terminal mask); fixed for a target period with ``target``."""
         k = self._keys()
         params = self.value_network_params if self.target_eval == "online" else self.target_value_network_params
         return self._successor(params.detach(), tensordict.get(k.next_state), tensordict.get(k.next_action_image),

@@ -91,8 +91,13 @@ def probe(env: AssemblyEnv, policy: SuccessorFeaturePolicy, task_index: int, sol
             q = td["action_value"][:n]
             rank = int((q > q[k]).sum())
             with torch.no_grad():  # the reach channel's share of Q(sol): B x Σ Ψ_reach / (pixels per block area)
-                psi = policy.net(td["state"][None].float(), td["candidates"][k][None], td["task"][None],
-                                 td["candidate_ends"][k].reshape(1), td["candidate_reach"][k].reshape(1).float())
+                psi = policy.net(
+                    td["state"][None].float(),
+                    td["candidates"][k][None],
+                    td["task"][None],
+                    td["candidate_ends"][k].reshape(1),
+                    td["candidate_reach"][k].reshape(1).float(),
+                )
             reach_q = bonus * float(psi[0, 1].sum()) / env.feature_spec.pixels_per_unit_area
             rows.append((t, n, rank, float(q[k]), float(q.max()), reach_q))
             td["action"] = torch.tensor(k)

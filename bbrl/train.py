@@ -120,8 +120,12 @@ def reach_support_level(radius: float, spec: features.FeatureSpec) -> float | No
 
 def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, device: torch.device) -> Learner:
     """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4)."""
-    net_config = {"widths": list(a.widths), "bf16": bool(a.bf16), "residual": bool(a.residual),
-                  "reach_support": reach_support_level(float(a.reach_support_radius), env.feature_spec)}
+    net_config = {
+        "widths": list(a.widths),
+        "bf16": bool(a.bf16),
+        "residual": bool(a.residual),
+        "reach_support": reach_support_level(float(a.reach_support_radius), env.feature_spec),
+    }
     net = SuccessorFeatures(**net_config).to(device)
     loss = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),
                                 q_weight=float(a.q_loss_weight), return_bound=bool(a.return_bound),
@@ -264,8 +268,12 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
         if pool is not None and a.target_eval == "target":
             # Ψ(S', A') by the target network is fixed until θ̄ ← θ: once per working set, not per step
             with timers("update"):
-                pool_next = torch.cat([learner.loss.next_successor(replay.loss_batch(pool[i : i + chunk], *images)
-                                                                   .to(device)) for i in range(0, len(pool), chunk)])
+                pool_next = torch.cat(
+                    [
+                        learner.loss.next_successor(replay.loss_batch(pool[i : i + chunk], *images).to(device))
+                        for i in range(0, len(pool), chunk)
+                    ]
+                )
         for _ in range(int(a.n_optim_iter)):
             if pool is None:
                 batch = replay.sample()
