@@ -17,8 +17,10 @@ Per run directory:
 * ``frames/`` — the camera frames (when the backend saves them);
 * ``recordings/*.rrd`` — Rerun recordings with the camera image and the detected blocks;
 * ``deploy_summary.json`` — per task: trials, successes, outcomes, mean and max placement
-  offset normalised by the block size (the paper's Table 1), the planner's replans and the
-  observed block counts where it found no plan (``no_plan_at_blocks``), and totals.
+  offset normalised by the block size (the paper's Table 1), the planner's replans, how often a plan
+  not robust to placement noise was replaced by one that is (``robust_replans``) and how often a plan
+  that falls in the engine even placed exactly was taken (``falling_plans``), the observed block
+  counts where it found no plan (``no_plan_at_blocks``), and totals.
 
 Offsets count only blocks whose new marker the camera detected on a moving cell (not a
 dry run, not a missed marker, not a step that collapsed). An exception inside an episode
@@ -125,14 +127,20 @@ def _collapse_kind(info: dict[str, object]) -> str:
     return "unstable" if info.get("collapse") else "env_check"
 
 
+#: A planner's counters that the summary reports per task (:class:`bbrl.planners.BeamPolicy`).
+PLANNER_COUNTERS = ("robust_replans", "falling_plans")
+
+
 def summarize_deploy(results: list[EpisodeResult], replans: list[int | None] | None = None,
-                     no_plans: list[list[int] | None] | None = None) -> dict[str, object]:  # fmt: skip
+                     no_plans: list[list[int] | None] | None = None,
+                     counters: list[dict[str, int] | None] | None = None) -> dict[str, object]:  # fmt: skip
     """Per task: trials, successes, outcomes, mean/max placement offset (block units = normalised by block size).
 
     ``replans``: per episode, how many plans a planner made (the first one included): it plans again whenever
     the observed state leaves its plan.
     ``no_plans``: per episode, the observed block counts at which the planner found no plan reaching the
     targets (it then fell back to the best immediate reward); listed per task as ``no_plan_at_blocks``.
+    ``counters``: per episode, the planner's :data:`PLANNER_COUNTERS` in it (summed per task and in the totals).
     ``collapse_kinds``: per episode that ended in a collapse, see :func:`_collapse_kind`.
     """
     per_task: dict[str, dict[str, object]] = {}
@@ -140,11 +148,15 @@ def summarize_deploy(results: list[EpisodeResult], replans: list[int | None] | N
     for k, r in enumerate(results):
         e = per_task.setdefault(r.task, {"trials": 0, "successes": 0, "outcomes": [], "blocks": [], "collapses": 0,
                                          "missed_markers": 0, "collapse_kinds": [], "replans": [],
-                                         "no_plan_at_blocks": [], "_offsets": []})  # fmt: skip
+                                         "no_plan_at_blocks": [], "_offsets": [],
+                                         **{c: 0 for c in PLANNER_COUNTERS}})  # fmt: skip
         if replans is not None and replans[k] is not None:
             e["replans"].append(replans[k])
         if no_plans is not None and no_plans[k] is not None:
             e["no_plan_at_blocks"].extend(no_plans[k])
+        if counters is not None and counters[k] is not None:
+            for c in PLANNER_COUNTERS:
+                e[c] += int(counters[k].get(c, 0))
         e["trials"] += 1
         e["successes"] += int(r.solved)
         e["outcomes"].append(r.outcome)
@@ -172,6 +184,7 @@ def summarize_deploy(results: list[EpisodeResult], replans: list[int | None] | N
             "successes": sum(e["successes"] for e in per_task.values()),
             "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
             "no_plan": sum(len(e["no_plan_at_blocks"]) for e in per_task.values()),
+            **{c: sum(e[c] for e in per_task.values()) for c in PLANNER_COUNTERS},
             "n_offsets": len(all_offsets),
             "avg_offset": round(float(np.mean(all_offsets)), 4) if all_offsets else None,
             "max_offset": round(float(np.max(all_offsets)), 4) if all_offsets else None,
@@ -196,10 +209,11 @@ def _settings(cfg: DictConfig) -> dict[str, object]:
 
 
 def _run_one(env: AssemblyEnv, policy: _TimedPolicy, i: int, task: Task, trial: int, cfg: DictConfig,
-             run_dir: Path, steps_file: TextIO) -> tuple[EpisodeResult, int | None, list[int] | None]:  # fmt: skip
-    """One episode, the planner's replans in it, and the observed block counts where it found no plan.
+             run_dir: Path, steps_file: TextIO
+             ) -> tuple[EpisodeResult, int | None, list[int] | None, dict[str, int] | None]:  # fmt: skip
+    """One episode, the planner's replans in it, the observed block counts where it found no plan, its counters.
 
-    (``None`` for both when the policy is not a planner.)
+    (``None`` for each the policy does not keep: it is not a planner.)
 
     An exception ends the episode with outcome ``error`` and one more JSONL line; the lines before it stay.
     """
@@ -207,6 +221,8 @@ def _run_one(env: AssemblyEnv, policy: _TimedPolicy, i: int, task: Task, trial: 
     n_blocks = 0  # the observed blocks after the last finished step (an exception leaves them as they were)
     replans = getattr(policy.policy, "replans", None)
     no_plan_before = len(getattr(policy.policy, "no_plan_states", ()))
+    counted = [c for c in PLANNER_COUNTERS if hasattr(policy.policy, c)]
+    counts_before = {c: int(getattr(policy.policy, c)) for c in counted}
 
     def on_step(rec: StepRecord, td: TensorDictBase) -> None:
         nonlocal n_blocks
@@ -230,8 +246,9 @@ def _run_one(env: AssemblyEnv, policy: _TimedPolicy, i: int, task: Task, trial: 
         r = EpisodeResult(task.name, i, False, n_blocks, sum(s.reward for s in done), 0.0, ERROR, done,
                           time.perf_counter() - t0)  # fmt: skip
     no_plan = getattr(policy.policy, "no_plan_states", None)
+    counts = {c: int(getattr(policy.policy, c)) - counts_before[c] for c in counted} if counted else None
     return (r, None if replans is None else policy.policy.replans - replans,
-            None if no_plan is None else [n for _, n in no_plan[no_plan_before:]])  # fmt: skip
+            None if no_plan is None else [n for _, n in no_plan[no_plan_before:]], counts)  # fmt: skip
 
 
 def deploy_env(cfg: DictConfig, tasks: list[Task], run_dir: Path) -> AssemblyEnv:
@@ -257,6 +274,7 @@ def deploy(cfg: DictConfig, run_dir: Path, env: AssemblyEnv | None = None) -> di
     results: list[EpisodeResult] = []
     replans: list[int | None] = []
     no_plans: list[list[int] | None] = []
+    counters: list[dict[str, int] | None] = []
     summary: dict[str, object] = {}
     try:
         with (
@@ -265,17 +283,18 @@ def deploy(cfg: DictConfig, run_dir: Path, env: AssemblyEnv | None = None) -> di
         ):
             for trial in range(int(cfg.trials)):
                 for i, task in enumerate(tasks):
-                    r, n_replans, no_plan = _run_one(env, policy, i, task, trial, cfg, run_dir, steps_file)
+                    r, n_replans, no_plan, counts = _run_one(env, policy, i, task, trial, cfg, run_dir, steps_file)
                     results.append(r)
                     replans.append(n_replans)
                     no_plans.append(no_plan)
+                    counters.append(counts)
                     log.info("%s trial %d: %s in %d blocks (%s)", task.name, trial,
                              "solved" if r.solved else "failed", r.n_blocks, r.outcome)  # fmt: skip
                     bar.update()
                     bar.set_postfix_str(f"solved {sum(x.solved for x in results)}/{len(results)}")
     finally:  # also on KeyboardInterrupt: the finished episodes are summarised
         env.close()
-        summary = {**summarize_deploy(results, replans, no_plans), "settings": _settings(cfg)}
+        summary = {**summarize_deploy(results, replans, no_plans, counters), "settings": _settings(cfg)}
         (run_dir / "deploy_summary.json").write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
     return summary
 

@@ -361,6 +361,23 @@ def test_where_the_planner_finds_no_plan_is_written_to_the_deploy_summary(tmp_pa
     assert summary["totals"]["no_plan"] == len(at)
     saved = json.loads((tmp_path / "deploy_summary.json").read_text())
     assert saved["tasks"]["t01_column"]["no_plan_at_blocks"] == at
+    # the planner's noise-robustness counters reach the summary too (none here: there was never a plan)
+    assert saved["tasks"]["t01_column"]["robust_replans"] == 0 and saved["totals"]["falling_plans"] == 0
+
+
+def test_the_planners_counters_are_summed_per_task_and_in_the_totals():
+    from bbrl.deploy import summarize_deploy
+    from bbrl.rollout import EpisodeResult
+
+    def result(task):
+        return EpisodeResult(task, 0, True, 3, 1.0, 1.0, "solved", [], 0.1)
+
+    results = [result("a"), result("a"), result("b")]
+    counters = [{"robust_replans": 2, "falling_plans": 0}, {"robust_replans": 1, "falling_plans": 1}, None]
+    s = summarize_deploy(results, counters=counters)
+    assert (s["tasks"]["a"]["robust_replans"], s["tasks"]["a"]["falling_plans"]) == (3, 1)
+    assert (s["tasks"]["b"]["robust_replans"], s["tasks"]["b"]["falling_plans"]) == (0, 0)  # not a planner
+    assert (s["totals"]["robust_replans"], s["totals"]["falling_plans"]) == (3, 1)
 
 
 @pytest.mark.parametrize("name", ["evaluate", "deploy"])
