@@ -178,7 +178,6 @@ class SuccessorFeatureLoss(LossModule):
             out["loss_reach"] = self.reach_count_weight * count.pow(2).mean()
         if self.q_weight > 0:
             # The decision only needs Q = <Ψ, ρ>: also penalise the error of that projection.
-            field = tensordict.get(k.reward_field)
             out["loss_q"] = self.q_weight * ((psi - target) * field).flatten(1).sum(1).pow(2).mean()
         return TensorDict(
             {

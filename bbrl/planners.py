@@ -48,38 +48,6 @@ class _RowPolicy(TensorDictModuleBase):
     in_keys: list = ["action_mask"]
     out_keys: list = ["action"]
 
-    def _robust(self, task_index: int, state: Assembly, plan: SearchResult) -> SearchResult:
-        """``plan``, or a plan at most one block longer that is robust to :attr:`noise` where ``plan`` is not.
-
-        Robust: it stands in ``noise_fraction`` of ``noise_draws`` closed-loop noisy replays in the
-        engine from ``state`` (:class:`bbrl.search.ClosedLoopSnap`). The search for a robust plan
-        runs only when ``plan`` is not robust itself, and not again in an episode after a replan
-        found none (on t04 and t11 each such search costs 10-30 s).
-        """
-        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
-            return plan
-        if len(state) == 0:
-            self._fragile.discard(task_index)
-        elif task_index in self._fragile:
-            return plan
-        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
-        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
-        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
-                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
-        check = EngineCheck(self.engine, state.blocks, self.noise, self.noise_draws, self.noise_fraction, snap=snap)
-        if check.stands(plan.blocks):
-            return plan
-        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
-                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
-                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap,
-                      max_blocks=min(len(plan.blocks) + 1, state.task.max_blocks))  # fmt: skip
-        if r.solved and r.stands:
-            self.robust_replans += 1
-            return r
-        if len(state) > 0:
-            self._fragile.add(task_index)
-        return plan
-
     def choose(self, td: TensorDictBase) -> int:
         raise NotImplementedError
 
@@ -107,19 +75,6 @@ class RandomPolicy(_RowPolicy):
         super().__init__()
         self._rng = np.random.default_rng(seed)
 
-    def _robust_plan(self, state: Assembly):
-        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
-        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
-            return None
-        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
-        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
-        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
-                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
-        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
-                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
-                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
-        return r if r.solved and r.stands else None
-
     def choose(self, td: TensorDictBase) -> int:
         return int(self._rng.choice(_feasible_indices(td)))
 
@@ -128,19 +83,6 @@ class GreedyPolicy(_RowPolicy):
     """The feasible placement with the largest immediate reward ``⟨φ(S, A), w(T)⟩`` (ties: lowest index)."""
 
     in_keys: list = ["action_mask", "candidates", "reward_field", "candidate_reach"]
-
-    def _robust_plan(self, state: Assembly):
-        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
-        if self.noise is None or self.noise_draws <= 0 or self.engine is None:
-            return None
-        # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
-        # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
-        snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
-                              max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
-        r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
-                      reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
-                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
-        return r if r.solved and r.stands else None
 
     def choose(self, td: TensorDictBase) -> int:
         idx = torch.as_tensor(_feasible_indices(td))
@@ -258,18 +200,37 @@ class BeamPolicy(_RowPolicy):
             self.replans += 1
         return plan
 
-    def _robust_plan(self, state: Assembly):
-        """A plan robust to :attr:`noise` from ``state`` (closed-loop noisy replays), or ``None`` when none is."""
+    def _robust(self, task_index: int, state: Assembly, plan: SearchResult) -> SearchResult:
+        """``plan``, or a plan at most one block longer that is robust to :attr:`noise` where ``plan`` is not.
+
+        Robust: it stands in ``noise_fraction`` of ``noise_draws`` closed-loop noisy replays in the
+        engine from ``state`` (:class:`bbrl.search.ClosedLoopSnap`). The search for a robust plan
+        runs only when ``plan`` is not robust itself, and not again in an episode after a replan
+        found none (on t04 and t11 each such search costs 10-30 s).
+        """
         if self.noise is None or self.noise_draws <= 0 or self.engine is None:
-            return None
+            return plan
+        if len(state) == 0:
+            self._fragile.discard(task_index)
+        elif task_index in self._fragile:
+            return plan
         # a drifted structure whose next block lies farther than plan_tolerance from the plan makes the loop
         # plan again, and the new plan puts that block on the same face: up to SNAP_TOLERANCE counts as followed
         snap = ClosedLoopSnap(state.task, self.physics, max(self.plan_tolerance, SNAP_TOLERANCE),
                               max(self.plan_angle_tolerance_deg, 5.0))  # fmt: skip
+        check = EngineCheck(self.engine, state.blocks, self.noise, self.noise_draws, self.noise_fraction, snap=snap)
+        if check.stands(plan.blocks):
+            return plan
         r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
                       reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
-                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap)  # fmt: skip
-        return r if r.solved and r.stands else None
+                      draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap,
+                      max_blocks=min(len(plan.blocks) + 1, state.task.max_blocks))  # fmt: skip
+        if r.solved and r.stands:
+            self.robust_replans += 1
+            return r
+        if len(state) > 0:
+            self._fragile.add(task_index)
+        return plan
 
     def choose(self, td: TensorDictBase) -> int:
         idx = _feasible_indices(td)

@@ -261,7 +261,7 @@ def update(learner: Learner, a: DictConfig, images: tuple[torch.Tensor, torch.Te
         pool = None
         if int(a.working_set) > 0:
             # A' depends only on the target network, fixed for this policy iteration: draw the
-            # iteration's samples from one uniform working set and compute its A' once.
+            # iteration's samples from one working set (uniform or prioritised draws) and compute its A' once.
             pool = replay.sample(int(a.working_set))
             refresh(pool)
         pool_next = None
