@@ -106,6 +106,7 @@ class AgentConfig:
     epsilon_end: float = MISSING
     epsilon_decay_episodes: int = MISSING
     hindsight: bool = MISSING
+    store_greedy: bool = MISSING
     return_bound: bool = MISSING
     bf16: bool = MISSING
     grad_clip: float = MISSING

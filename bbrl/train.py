@@ -18,7 +18,8 @@ first exploratory action (:func:`bbrl.replay.windows`), ``Ψ(S', A')`` evaluated
 network as Algorithm 1 prints (``agent.target_eval=target`` for the DQN variant), and with
 ``agent.return_bound`` each target raised to the episode's own achieved successor features
 where those are worth more (:class:`bbrl.loss.SuccessorFeatureLoss`). With ε > 0
-a greedy pass after the update gives the solved-task curve; each solution it counts is also
+a greedy pass after the update gives the solved-task curve (its transitions are stored as well with
+``agent.store_greedy``, not in the paper); each solution it counts is also
 placed, block by block, in the rigid-body engine (``train/solved_standing``: the count that
 stands at every step). The run ends with a greedy evaluation and ``policy.pt`` (the network
 and its features, no buffer: what ``bbrl.evaluate policy=checkpoint`` and ``bbrl.deploy``
@@ -186,11 +187,15 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             images = (learner.replay.task_images.to(device), learner.replay.reward_fields.to(device))
             losses, n_recomputed = update(learner, a, images, device, timers)
 
-            # With ε > 0 the rollouts explore; the solved-task curve comes from a greedy pass (not stored).
+            # With ε > 0 the rollouts explore; the solved-task curve comes from a greedy pass, whose
+            # transitions are stored too with agent.store_greedy (used from the next episode's update on).
             if policy.epsilon > 0:
                 eps, policy.epsilon = policy.epsilon, 0.0
                 with timers("greedy"):
-                    results = [run_episode(env, policy, ti, gamma=float(a.gamma)) for ti in range(len(env.tasks))]
+                    results = []
+                    for ti in range(len(env.tasks)):
+                        r = run_episode(env, policy, ti, gamma=float(a.gamma), keep_transitions=bool(a.store_greedy))
+                        results.append(_store(env, learner, ti, cfg, r) if bool(a.store_greedy) else r)
                 policy.epsilon = eps
 
             with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
@@ -228,6 +233,12 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     path = recording_path(run_dir / "recordings", task.name, 0, episode) if recorded else None
     r = run_episode(env, learner.policy, task_index, gamma=float(cfg.agent.gamma), record_to=path,
                     recording_id=f"{task.name}-ep{episode}", keep_transitions=True)  # fmt: skip
+    return _store(env, learner, task_index, cfg, r)
+
+
+def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig, r: EpisodeResult) -> EpisodeResult:
+    """Store an episode's transitions in the replay buffer (and, with ``agent.hindsight``, its relabelled copy)."""
+    task = env.tasks[task_index]
     learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=task.max_blocks)
     if bool(cfg.agent.hindsight):
         # the failed episode, retold as the solution of the task it did solve (bbrl.hindsight)

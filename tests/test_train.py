@@ -101,3 +101,22 @@ def test_a_checkpoint_that_predates_a_setting_is_refused_by_name(stopped_run, tm
     torch.save(ckpt, old / "checkpoints" / "last.pt")
     with pytest.raises(ValueError, match="predates the settings agent.return_bound"):
         train(smoke_cfg(f"resume={old}"), tmp_path / "ignored")
+
+
+@pytest.mark.parametrize("store_greedy", [False, True])
+def test_the_greedy_pass_is_stored_only_with_store_greedy(tmp_path, store_greedy):
+    # every placement of every stored rollout is one transition: the buffer holds the explore rows' blocks,
+    # plus the greedy rows' blocks exactly when agent.store_greedy (hindsight off: no relabelled copies)
+    cfg = smoke_cfg("agent.epsilon_start=0.5", "agent.epsilon_end=0.5", "agent.hindsight=false",
+                    f"agent.store_greedy={store_greedy}", "buffer.capacity=400", "logger.record=none")  # fmt: skip
+    train(cfg, tmp_path)
+    with open(tmp_path / "records.csv") as f:
+        records = list(csv.DictReader(f))
+    with open(tmp_path / "metrics.csv") as f:
+        sizes = [int(r["buffer/size"]) for r in csv.DictReader(f)]
+    blocks = {kind: [sum(int(r["n_blocks"]) for r in records if r["kind"] == kind and int(r["episode"]) <= e)
+                     for e in (1, 2)] for kind in ("explore", "greedy")}  # fmt: skip
+    assert min(blocks["greedy"]) > 0
+    # the greedy pass of an episode runs after its update: its transitions are counted in that episode's size
+    expected = [x + (g if store_greedy else 0) for x, g in zip(blocks["explore"], blocks["greedy"], strict=True)]
+    assert sizes == expected
