@@ -92,6 +92,7 @@ class AgentConfig:
     reach_support_radius: float = MISSING
     gamma: float = MISSING
     lr: float = MISSING
+    lr_end: float = MISSING
     batch_size: int = MISSING
     episodes: int = MISSING
     n_policy_iter: int = MISSING

@@ -70,6 +70,16 @@ def epsilon_at(episode: int, start: float, end: float, decay_episodes: int) -> f
     return start + frac * (end - start)
 
 
+def lr_at(episode: int, lr: float, lr_end: float, episodes: int) -> float:
+    """The learning rate of ``episode`` (1-based): linear from ``lr`` (episode 1) to ``lr_end`` (the last one)."""
+    if lr <= 0 or lr_end <= 0:
+        raise ValueError(f"agent.lr and agent.lr_end must be positive, got {lr} and {lr_end}")
+    if episodes <= 1:
+        return lr
+    frac = min(1.0, max(0.0, (episode - 1) / (episodes - 1)))
+    return lr + frac * (lr_end - lr)
+
+
 @dataclass
 class Timers:
     """Seconds per named phase of one episode."""
@@ -171,6 +181,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             policy.epsilon = epsilon_at(episode - 1, float(a.epsilon_start), float(a.epsilon_end),
                                         int(a.epsilon_decay_episodes))  # fmt: skip
             inference0, n_evaluated0 = policy.inference_seconds, policy.n_candidates_evaluated
+            for group in learner.optimizer.param_groups:
+                group["lr"] = lr_at(episode, float(a.lr), float(a.lr_end), int(a.episodes))
 
             # Add transitions to the replay buffer by running the policy on all tasks (lines 6-12).
             # A torchrl Collector does not fit here: Algorithm 1 needs exactly one complete episode
@@ -407,6 +419,7 @@ def _metrics_row(episode: int, s: dict[str, Any], n_tasks: int, learner: Learner
         "train/mean_return": s["mean_return"],
         "train/mean_blocks": s["mean_blocks"],
         "train/epsilon": learner.policy.epsilon,
+        "optim/lr": learner.optimizer.param_groups[0]["lr"],
         "loss/sf": float(np.mean(losses)) if losses else math.nan,
         **{f"loss/{k}": float(np.mean(v)) for k, v in sorted(learner.diagnostics.items()) if v},
         "perf/episode_s": round(t["episode"], 3),

@@ -8,7 +8,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from bbrl.config import CONF_DIR, register
-from bbrl.train import epsilon_at, train
+from bbrl.train import epsilon_at, lr_at, train
 
 register()
 
@@ -81,6 +81,22 @@ def test_epsilon_decays_linearly_then_stays():
     assert epsilon_at(0, 0.5, 0.05, 10) == 0.5
     assert epsilon_at(5, 0.5, 0.05, 10) == pytest.approx(0.275)
     assert epsilon_at(20, 0.5, 0.05, 10) == pytest.approx(0.05)
+
+
+def test_the_learning_rate_falls_linearly_from_lr_to_lr_end_over_the_episodes():
+    assert lr_at(1, 5e-4, 5e-5, 50) == pytest.approx(5e-4)
+    assert lr_at(50, 5e-4, 5e-5, 50) == pytest.approx(5e-5)
+    assert lr_at(25, 5e-4, 5e-5, 49) == pytest.approx(2.75e-4)  # halfway: the mean of the two
+    assert lr_at(7, 5e-4, 5e-4, 50) == 5e-4  # lr_end = lr: constant (the paper)
+    with pytest.raises(ValueError, match="agent.lr_end"):
+        lr_at(1, 5e-4, 0.0, 50)
+
+
+def test_the_optimiser_runs_each_episode_at_its_scheduled_learning_rate(tmp_path):
+    train(smoke_cfg("agent.lr_end=1e-4", "agent.episodes=3", "logger.record=none"), tmp_path)
+    with open(tmp_path / "metrics.csv") as f:
+        lrs = [float(r["optim/lr"]) for r in csv.DictReader(f)]
+    assert lrs == pytest.approx([5e-4, 3e-4, 1e-4])
 
 
 def test_the_return_bound_is_refused_in_a_noisy_world(tmp_path):
