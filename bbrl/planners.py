@@ -27,8 +27,17 @@ from bbrl.assembly import Assembly, Physics
 from bbrl.backend import PlacementNoise
 from bbrl.env import blocks_from_params
 from bbrl.geometry import Block
-from bbrl.search import ClosedLoopSnap, EngineCheck, Noise, SearchResult, best_plan, nearest_candidate
-from bbrl.tasks import Task
+from bbrl.search import (
+    ClosedLoopSnap,
+    EngineCheck,
+    Noise,
+    PlanError,
+    SearchResult,
+    best_plan,
+    nearest_candidate,
+    verify_plan,
+)
+from bbrl.tasks import Task, benchmark, load_known_solutions
 from bbrl.world import DEFAULT_SETTINGS, EngineSettings
 
 log = logging.getLogger(__name__)
@@ -119,7 +128,14 @@ class BeamPolicy(_RowPolicy):
             engine from the observed state (each block commanded on the drifted structure as
             :meth:`choose` would, or a replan on the drifted structure: :class:`bbrl.search.ClosedLoopSnap`
             within :data:`SNAP_TOLERANCE`) is replaced by one at most a block longer that does, if the
-            search finds one.
+            search finds one. From the empty assembly of a benchmark task, the task's stored solution
+            (``known_plans``) is tried first: the beam does not find every robust plan (t11's
+            counterweighted lever, stored by hand, is one it misses).
+        known_plans: Stored plans by task name that may replace a plan from the empty assembly that is
+            not robust to the noise (each must stand in the same closed-loop check, and be a feasible
+            solving sequence under ``physics``: :func:`bbrl.search.verify_plan`); they are used only on
+            a task equal to the benchmark task of that name. ``None``: the benchmark's stored solutions
+            (:func:`bbrl.tasks.load_known_solutions`); ``{}``: none.
     """
 
     # candidates and reward_field: for the greedy fallback when no plan reaches the targets
@@ -138,8 +154,11 @@ class BeamPolicy(_RowPolicy):
         noise: Noise | None = PLAN_NOISE,
         noise_draws: int = 10,
         noise_fraction: float = 0.8,
+        known_plans: dict[str, list[Block]] | None = None,
     ) -> None:
         super().__init__()
+        self._known_plans = known_plans  # None: loaded when first needed
+        self._benchmark: dict[str, Task] | None = None
         self.noise, self.noise_draws, self.noise_fraction = noise, int(noise_draws), float(noise_fraction)
         self.tasks = list(tasks)
         self.physics = physics
@@ -160,6 +179,8 @@ class BeamPolicy(_RowPolicy):
         self.robust_replans = 0
         #: ... and how often the plan taken falls in the engine even when placed exactly (logged each time).
         self.falling_plans = 0
+        #: How often a stored plan replaced a plan from the empty assembly that was not robust to the noise.
+        self.stored_plans = 0
 
     def plan(self, task_index: int, state: Assembly, replan: bool = False) -> tuple[Block, ...]:
         """The plan for the task (a whole assembly); made from ``state`` when there is none yet or ``replan``.
@@ -221,6 +242,13 @@ class BeamPolicy(_RowPolicy):
         check = EngineCheck(self.engine, state.blocks, self.noise, self.noise_draws, self.noise_fraction, snap=snap)
         if check.stands(plan.blocks):
             return plan
+        stored = self._stored_plan(state) if len(state) == 0 else None
+        if stored is not None and check.stands(stored.blocks):
+            self.stored_plans += 1
+            log.info("beam planner: the stored solution of %s (%d blocks) replaces the searched plan (%d blocks), "
+                     "which is not robust to the placement noise", state.task.name, len(stored.blocks),
+                     len(plan.blocks))  # fmt: skip
+            return stored
         r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
                       reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
                       draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap,
@@ -231,6 +259,22 @@ class BeamPolicy(_RowPolicy):
         if len(state) > 0:
             self._fragile.add(task_index)
         return plan
+
+    def _stored_plan(self, state: Assembly) -> SearchResult | None:
+        """The stored plan of ``state``'s task from the empty assembly, verified under :attr:`physics`; or None."""
+        if self._known_plans is None:
+            self._known_plans = load_known_solutions()
+        blocks = self._known_plans.get(state.task.name)
+        if not blocks:
+            return None
+        if self._benchmark is None:
+            self._benchmark = {t.name: t for t in benchmark()}
+        if self._benchmark.get(state.task.name) != state.task:  # a task of the same name, built differently
+            return None
+        try:
+            return verify_plan(state.task, list(blocks), self.physics, self.engine)
+        except PlanError:
+            return None
 
     def choose(self, td: TensorDictBase) -> int:
         idx = _feasible_indices(td)

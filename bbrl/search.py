@@ -23,9 +23,11 @@ import argparse
 import dataclasses
 import heapq
 import itertools
+import json
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -33,7 +35,7 @@ from numpy.typing import NDArray
 
 from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
-from bbrl.geometry import Array, Block
+from bbrl.geometry import Array, Block, Pose
 from bbrl.placements import ActionSet, feasible_placements
 from bbrl.progress import progress_bar
 from bbrl.stability import MARGIN_CAP
@@ -577,6 +579,67 @@ def best_plan(
                         sum(r.seconds for r in runs), w, best.stands, best.fewest)  # fmt: skip
 
 
+class PlanError(ValueError):
+    """A given plan is not a valid, feasible, solving sequence of the action set (the message says where)."""
+
+
+def verify_plan(task: Task, blocks: list[Block] | tuple[Block, ...], physics: Physics = Physics(),
+                engine: EngineSettings | None = DEFAULT_SETTINGS, tolerance: float = 1e-3) -> SearchResult:  # fmt: skip
+    """A plan built by hand, checked as the search checks its own: a :class:`SearchResult` for it.
+
+    Every block must be a feasible placement of the state before it (the nearest feasible
+    candidate within ``tolerance`` on ``|dx| + |dz|`` and turned by at most 0.01 degrees; the
+    candidate's exact pose is kept, so a plan written to four decimals stores the action set's
+    poses), the last state
+    must reach every target, and with ``engine`` the plan is replayed in the engine
+    (:class:`EngineCheck`, exact placement: ``stands``). ``margin`` is the smallest margin along it.
+
+    Raises:
+        PlanError: a block has no feasible candidate at its pose, or the plan does not reach the targets.
+    """
+    t0 = time.perf_counter()
+    state = Assembly(task)
+    for k, b in enumerate(blocks):
+        c = state.feasible(physics).candidates
+        if len(c) == 0:
+            raise PlanError(f"{task.name}: block {k} ({b.shape} at {b.pose}): the state before it has no feasible "
+                            f"placement")  # fmt: skip
+        i, dist, turn = nearest_candidate(np.column_stack([c.shape, c.pose]), b)
+        if dist > tolerance or turn > 0.01:
+            raise PlanError(f"{task.name}: block {k} ({b.shape} at {b.pose}) is not a feasible placement: the nearest "
+                            f"feasible candidate lies {dist:.3g} away, turned by {turn:.3g} degrees")  # fmt: skip
+        state = state.add(c.placement(i).block)
+    if not state.solved():
+        raise PlanError(f"{task.name}: the plan's {len(blocks)} blocks do not reach every target")
+    stands = None if engine is None else EngineCheck(engine).stands_exactly(state.blocks)
+    margin = _PathMargins(task, physics)(state.blocks)
+    return SearchResult(task.name, True, state.blocks, margin, 0, time.perf_counter() - t0, 0, stands, len(blocks))
+
+
+def read_plan(path: str | Path) -> tuple[str, list[Block]]:
+    """A hand-built plan file: JSON ``{"task": NAME, "placements": [{"shape", "x", "z", "theta"}, ...]}``.
+
+    Raises:
+        PlanError: the file is not such an object (the message names the file and the field).
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PlanError(f"{path}: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("task"), str):
+        raise PlanError(f"{path}: expected an object with a 'task' name and 'placements'")
+    rows = data.get("placements")
+    if not isinstance(rows, list) or not rows:
+        raise PlanError(f"{path}: field 'placements': expected a non-empty list")
+    blocks = []
+    for k, row in enumerate(rows):
+        try:
+            blocks.append(Block(str(row["shape"]), Pose(float(row["x"]), float(row["z"]), float(row["theta"]))))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PlanError(f"{path}: field 'placements[{k}]': expected shape, x, z, theta ({exc})") from None
+    return data["task"], blocks
+
+
 def _most_robust(results: list[SearchResult], margin_gain: float = 0.05) -> SearchResult:
     """The plan to take of several searches' results (an unsolved one when nothing solves).
 
@@ -614,6 +677,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--physics", default="robust", help="conf/physics/NAME.yaml: the contact model to plan with")
     ap.add_argument("--no-engine", action="store_true",
                     help="do not replay plans in the rigid-body engine (RBE alone decides)")  # fmt: skip
+    ap.add_argument("--plan", type=Path, default=None,
+                    help="verify a hand-built plan (JSON: task, placements) instead of searching: every block a "
+                         "feasible placement, the targets reached, replayed in the engine; with --write stored "
+                         "like a search result (--replace to replace a plan with fewer blocks)")  # fmt: skip
     args = ap.parse_args(argv)
     tasks = benchmark()
     if args.tasks:
@@ -626,6 +693,8 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(str(exc)) from None
     results = {}
     engine = None if args.no_engine else DEFAULT_SETTINGS
+    if args.plan is not None:
+        return _store_plan(args, physics, engine)
     print(f"{'task':28s} {'solved':>6s} {'blocks':>6s} {'margin':>7s} {'stands':>6s} {'expanded':>8s} {'s':>7s}")
     t0 = time.perf_counter()
     with progress_bar(len(tasks), "search", unit="task") as bar:
@@ -651,6 +720,37 @@ def main(argv: list[str] | None = None) -> int:
         stored = load_known_solutions()
         for name in kept:
             print(f"{name}: kept the stored solution ({len(stored[name])} blocks), this search's plan is not better")
+    return 0
+
+
+def _store_plan(args: argparse.Namespace, physics: Physics, engine: EngineSettings | None) -> int:
+    """``--plan FILE``: verify a hand-built plan and, with ``--write``, store it."""
+    try:
+        name, blocks = read_plan(args.plan)
+        task = {t.name: t for t in benchmark()}.get(name)
+        if task is None:
+            raise PlanError(f"{args.plan}: field 'task': {name!r} is not a benchmark task")
+        r = verify_plan(task, blocks, physics, engine)
+    except PlanError as exc:
+        raise SystemExit(str(exc)) from None
+    stands = "-" if r.stands is None else "yes" if r.stands else "no"
+    print(f"{task.name}: hand-built plan of {len(r.blocks)} blocks, feasible at every step, targets reached; "
+          f"margin {r.margin:.3f}; stands in the engine: {stands}")  # fmt: skip
+    if r.stands is False:
+        raise SystemExit(f"{task.name}: the plan falls in the engine when placed exactly; not stored")
+    if args.write:
+        command = f"python -m bbrl.search --physics {args.physics} --plan {args.plan} --write" + (
+            " --replace" if args.replace else "")  # fmt: skip
+        # the file's command stays the search's; this entry says where it came from
+        before = json.loads(KNOWN_SOLUTIONS.read_text(encoding="utf-8")).get("generated_by", "") if \
+            KNOWN_SOLUTIONS.exists() else ""  # fmt: skip
+        searched = before.split("; hand-built: ")[0]
+        kept = store_known_solutions({task.name: {**r.as_dict(), "hand_built": command}},
+                                     f"{searched}; hand-built: {task.name}" if searched else command,
+                                     args.physics, replace=args.replace)  # fmt: skip
+        if kept:
+            print(f"{task.name}: kept the stored solution (fewer blocks, or the same and a larger margin); "
+                  f"--replace stores this one")  # fmt: skip
     return 0
 
 

@@ -86,3 +86,27 @@ def test_beam_policy_says_when_it_finds_no_plan_and_records_where(caplog):
     assert not r.solved and pol.no_plan == 2
     assert pol.no_plan_states == [("squares_counterweight", 0), ("squares_counterweight", 1)]
     assert sum("no plan reaches the targets of squares_counterweight" in m for m in caplog.messages) == 2
+
+
+def test_from_the_empty_assembly_a_stored_robust_plan_replaces_a_searched_one_that_is_not():
+    from bbrl.assembly import Assembly
+    from bbrl.search import SearchResult
+
+    task = TASKS["t11_hook"]
+    chain = (  # the beam's t11 plan: stands exactly, about half of the closed-loop noisy draws stand
+        Block("square", Pose(-2.5, 0.5, 0.0)),
+        Block("square", Pose(0.5, 0.5, 0.0)),
+        Block("trapezoid", Pose(0.5, 1.4811252243246882, 180.0)),
+        Block("trapezoid", Pose(1.0, 2.347150628109127, 180.0)),
+        Block("square", Pose(1.5, 3.2320508075688776, 0.0)),
+    )
+    searched = SearchResult(task.name, True, chain, 0.032, 0, 0.0, 64, True, 5)
+    robust = physics_preset("robust")  # with the robot env's tolerances for observed states (conf/env/robot.yaml)
+    physics = Physics(robust.actions, robust.contact.replace(tol=0.03, angle_tol_deg=3.0))
+    pol = BeamPolicy([task], physics, width=8)
+    r = pol._robust(0, Assembly(task), searched)
+    assert r.blocks == tuple(SOLUTIONS[task.name]) and pol.stored_plans == 1 and r.stands
+    # a task of the same name built differently gets no stored plan; nor does any task with known_plans={}
+    moved = Task(task.name, task.targets, (Obstacle(2.0, 1.2, 1.0),))
+    assert pol._stored_plan(Assembly(moved)) is None
+    assert BeamPolicy([task], known_plans={})._stored_plan(Assembly(task)) is None

@@ -1,5 +1,8 @@
 """The beam planner: mirror symmetry, the engine check, the one-block allowance, hard benchmark tasks."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,17 +14,30 @@ from bbrl.placements import ActionSet
 from bbrl.search import (
     ClosedLoopSnap,
     EngineCheck,
+    PlanError,
     SearchResult,
     _most_robust,
     beam_search,
     best_plan,
+    main,
     mirror_symmetric,
     reach_points,
+    read_plan,
+    verify_plan,
 )
 from bbrl.tasks import Obstacle, Task, task_by_name
 from bbrl.world import DEFAULT_SETTINGS
 
 ROBUST = physics_preset("robust")
+#: t11's plan before the hand-built lever (the beam's, width 64-192): a thin chain of inverted trapezoids, margin 0.032.
+T11_CHAIN = (
+    Block("square", Pose(-2.5, 0.5, 0.0)),
+    Block("square", Pose(0.5, 0.5, 0.0)),
+    Block("trapezoid", Pose(0.5, 1.4811252243246882, 180.0)),
+    Block("trapezoid", Pose(1.0, 2.347150628109127, 180.0)),
+    Block("square", Pose(1.5, 3.2320508075688776, 0.0)),
+)
+HAND_BUILT = Path(__file__).resolve().parents[1] / "outputs/reference/certification/hand_built/t11_hook.json"
 
 
 def test_mirror_symmetry_needs_mirrored_targets_obstacles_and_actions():
@@ -102,7 +118,8 @@ def test_noisy_engine_check_fails_a_plan_that_stands_exactly_but_falls_under_noi
     from bbrl.certify import PAPER_NOISE
     from bbrl.tasks import load_known_solutions
 
-    plan = tuple(load_known_solutions()["t11_hook"])  # stands exactly; about two thirds of noisy draws stand
+    del load_known_solutions
+    plan = T11_CHAIN  # stands exactly; about two thirds of noisy draws stand
     exact = EngineCheck(DEFAULT_SETTINGS)
     strict = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=20, min_fraction=0.95)
     lenient = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=20, min_fraction=0.2)
@@ -134,3 +151,40 @@ def test_closed_loop_noisy_check_fails_a_draw_that_the_loop_could_not_follow():
     assert not EngineCheck(DEFAULT_SETTINGS, noise=noise, draws=4, min_fraction=0.25, snap=Nowhere()).stands(plan)
     snap = ClosedLoopSnap(Task("column", targets=((0.0, 1.8),)), ROBUST)
     assert EngineCheck(DEFAULT_SETTINGS, noise=noise, draws=4, min_fraction=1.0, snap=snap).stands(plan)
+
+
+def test_a_hand_built_plan_is_verified_like_a_search_result_and_gets_the_action_sets_exact_poses():
+    name, blocks = read_plan(HAND_BUILT)
+    task = task_by_name(name)
+    r = verify_plan(task, blocks, ROBUST)
+    assert name == "t11_hook" and r.solved and r.stands and len(r.blocks) == 6
+    # written to four decimals; stored as the candidates' poses (the trapezoid on two squares: 2 + sqrt(3)/2 * 5/9)
+    assert r.blocks[3].pose.z == pytest.approx(2.0 + np.sqrt(3) / 2 * 5 / 9, abs=1e-12) and blocks[3].pose.z == 2.4811
+    assert Assembly(task, r.blocks).solved() and stands(r.blocks, DEFAULT_SETTINGS)[0]
+    assert r.margin == pytest.approx(1 / 6, abs=1e-3)  # as t12's plan, the same lever mirrored
+
+
+def test_a_hand_built_plan_off_the_action_set_or_short_of_the_targets_is_refused(tmp_path):
+    task = task_by_name("t11_hook")
+    _, blocks = read_plan(HAND_BUILT)
+    off = [*blocks[:3], Block("trapezoid", Pose(3.6, 2.4811, 180.0)), *blocks[4:]]  # 0.1 off its face's offsets
+    with pytest.raises(PlanError, match="block 3 .* not a feasible placement"):
+        verify_plan(task, off, ROBUST)
+    with pytest.raises(PlanError, match="do not reach every target"):
+        verify_plan(task, blocks[:-1], ROBUST)
+    bad = tmp_path / "plan.json"
+    bad.write_text(json.dumps({"task": "t11_hook", "placements": [{"shape": "square", "x": 0.0}]}))
+    with pytest.raises(PlanError, match=r"placements\[0\]"):
+        read_plan(bad)
+    bad.write_text(json.dumps({"task": "no_such_task", "placements": [blocks[0].as_dict()]}))
+    with pytest.raises(SystemExit, match="not a benchmark task"):
+        main(["--plan", str(bad)])
+
+
+def test_the_hand_built_t11_lever_is_robust_where_the_searched_chain_is_not():
+    from bbrl.certify import PAPER_NOISE
+
+    _, lever = read_plan(HAND_BUILT)
+    lever = verify_plan(task_by_name("t11_hook"), lever, ROBUST).blocks
+    check = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=10, min_fraction=0.8)
+    assert check.stands(lever) and not check.stands(T11_CHAIN)
