@@ -709,18 +709,37 @@ def main(argv: list[str] | None = None) -> int:
     print(f"solved {sum(v['solved'] for v in results.values())}/{len(results)}, standing in the engine "
           f"{sum(v['stands'] is True for v in results.values())}; {time.perf_counter() - t0:.1f} s")  # fmt: skip
     if args.write:
-        kept = store_known_solutions(
-            results,
-            f"python -m bbrl.search --width {args.width} --physics {args.physics}"
-            + (" --no-engine" if args.no_engine else "")
-            + " --write",
-            args.physics,
-            replace=args.replace,
-        )
+        hand = _hand_built()
+        for name in [n for n in hand if n in results]:
+            if args.replace:
+                print(f"{name}: this search's plan replaces the hand-built solution (stored with: {hand[name]})")
+                del hand[name]
+            else:
+                print(f"{name}: kept the hand-built solution (stored with: {hand[name]}); --replace overwrites it")
+                del results[name]
+        command = (f"python -m bbrl.search --width {args.width} --physics {args.physics}"
+                   + (" --no-engine" if args.no_engine else "") + " --write")  # fmt: skip
+        kept = store_known_solutions(results, _with_hand_built(command, hand), args.physics, replace=args.replace)
         stored = load_known_solutions()
         for name in kept:
             print(f"{name}: kept the stored solution ({len(stored[name])} blocks), this search's plan is not better")
     return 0
+
+
+_HAND_BUILT = "; hand-built: "
+
+
+def _hand_built() -> dict[str, str]:
+    """The stored solutions written by hand (``--plan``): task name → the command that stored it."""
+    if not KNOWN_SOLUTIONS.exists():
+        return {}
+    data = json.loads(KNOWN_SOLUTIONS.read_text(encoding="utf-8"))
+    return {n: str(e["hand_built"]) for n, e in sorted(data.get("solutions", {}).items()) if e.get("hand_built")}
+
+
+def _with_hand_built(command: str, hand: dict[str, str]) -> str:
+    """The file's ``generated_by``: the search command, and which entries were written by hand."""
+    return command + (_HAND_BUILT + ", ".join(sorted(hand)) if hand else "")
 
 
 def _store_plan(args: argparse.Namespace, physics: Physics, engine: EngineSettings | None) -> int:
@@ -741,13 +760,12 @@ def _store_plan(args: argparse.Namespace, physics: Physics, engine: EngineSettin
     if args.write:
         command = f"python -m bbrl.search --physics {args.physics} --plan {args.plan} --write" + (
             " --replace" if args.replace else "")  # fmt: skip
-        # the file's command stays the search's; this entry says where it came from
-        before = json.loads(KNOWN_SOLUTIONS.read_text(encoding="utf-8")).get("generated_by", "") if \
-            KNOWN_SOLUTIONS.exists() else ""  # fmt: skip
-        searched = before.split("; hand-built: ")[0]
+        # the file's command stays the search's; the entry says where it came from
+        data = json.loads(KNOWN_SOLUTIONS.read_text(encoding="utf-8")) if KNOWN_SOLUTIONS.exists() else {}
+        searched = str(data.get("generated_by", command)).split(_HAND_BUILT)[0]
+        hand = {**_hand_built(), task.name: command}
         kept = store_known_solutions({task.name: {**r.as_dict(), "hand_built": command}},
-                                     f"{searched}; hand-built: {task.name}" if searched else command,
-                                     args.physics, replace=args.replace)  # fmt: skip
+                                     _with_hand_built(searched, hand), args.physics, replace=args.replace)  # fmt: skip
         if kept:
             print(f"{task.name}: kept the stored solution (fewer blocks, or the same and a larger margin); "
                   f"--replace stores this one")  # fmt: skip

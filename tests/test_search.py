@@ -188,3 +188,35 @@ def test_the_hand_built_t11_lever_is_robust_where_the_searched_chain_is_not():
     lever = verify_plan(task_by_name("t11_hook"), lever, ROBUST).blocks
     check = EngineCheck(DEFAULT_SETTINGS, noise=PAPER_NOISE, draws=10, min_fraction=0.8)
     assert check.stands(lever) and not check.stands(T11_CHAIN)
+
+
+def test_a_search_with_write_keeps_a_hand_built_solution_unless_told_to_replace_it(tmp_path, monkeypatch, capsys):
+    import functools
+
+    import bbrl.search as search_mod
+    import bbrl.tasks as tasks_mod
+
+    path = tmp_path / "known_solutions.json"
+    data = json.loads(tasks_mod.KNOWN_SOLUTIONS.read_text(encoding="utf-8"))
+    entry = data["solutions"]["t01_column"]
+    data["solutions"]["t01_column"] = {**entry, "n_blocks": 9, "hand_built": "by hand"}  # any search beats 9 blocks
+    data["generated_by"] = "python -m bbrl.search --write"
+    path.write_text(json.dumps(data))
+    monkeypatch.setattr(search_mod, "KNOWN_SOLUTIONS", path)
+    monkeypatch.setattr(
+        search_mod, "store_known_solutions", functools.partial(tasks_mod.store_known_solutions, path=path)
+    )
+    monkeypatch.setattr(search_mod, "load_known_solutions", functools.partial(tasks_mod.load_known_solutions, path))
+
+    main(["--tasks", "t01", "--width", "4", "--write"])
+    kept = json.loads(path.read_text())
+    assert (
+        kept["solutions"]["t01_column"]["n_blocks"] == 9 and "kept the hand-built solution" in capsys.readouterr().out
+    )
+    assert kept["generated_by"].endswith("; hand-built: t01_column, t11_hook")
+    main(["--tasks", "t01", "--width", "4", "--write", "--replace"])
+    replaced = json.loads(path.read_text())
+    assert (
+        "hand_built" not in replaced["solutions"]["t01_column"] and replaced["solutions"]["t01_column"]["n_blocks"] < 9
+    )
+    assert replaced["generated_by"].endswith("; hand-built: t11_hook")  # the other hand-built entry is still there
