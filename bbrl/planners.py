@@ -128,9 +128,11 @@ class BeamPolicy(_RowPolicy):
             engine from the observed state (each block commanded on the drifted structure as
             :meth:`choose` would, or a replan on the drifted structure: :class:`bbrl.search.ClosedLoopSnap`
             within :data:`SNAP_TOLERANCE`) is replaced by one at most a block longer that does, if the
-            search finds one. From the empty assembly of a benchmark task, the task's stored solution
-            (``known_plans``) is tried first: the beam does not find every robust plan (t11's
-            counterweighted lever, stored by hand, is one it misses).
+            search finds one. From the empty assembly of a benchmark task where that search finds none,
+            the task's stored solution (``known_plans``) is tried last: the beam does not find every
+            robust plan (t11's counterweighted lever, stored by hand, is one it misses). Not first:
+            stored plans reach targets on edges and corners (t03, t07), which a drift uncovers; the
+            check does not count that against them, and the loop then builds on beside the target.
         known_plans: Stored plans by task name that may replace a plan from the empty assembly that is
             not robust to the noise (each must stand in the same closed-loop check, and be a feasible
             solving sequence under ``physics``: :func:`bbrl.search.verify_plan`); they are used only on
@@ -242,13 +244,6 @@ class BeamPolicy(_RowPolicy):
         check = EngineCheck(self.engine, state.blocks, self.noise, self.noise_draws, self.noise_fraction, snap=snap)
         if check.stands(plan.blocks):
             return plan
-        stored = self._stored_plan(state) if len(state) == 0 else None
-        if stored is not None and check.stands(stored.blocks):
-            self.stored_plans += 1
-            log.info("beam planner: the stored solution of %s (%d blocks) replaces the searched plan (%d blocks), "
-                     "which is not robust to the placement noise", state.task.name, len(stored.blocks),
-                     len(plan.blocks))  # fmt: skip
-            return stored
         r = best_plan(state.task, self.physics, width=self.width, start=state, engine=self.engine,
                       reach_margin=self.reach_margin, max_width=self.width, noise=self.noise,
                       draws=self.noise_draws, min_fraction=self.noise_fraction, snap=snap,
@@ -256,6 +251,14 @@ class BeamPolicy(_RowPolicy):
         if r.solved and r.stands:
             self.robust_replans += 1
             return r
+        # the last resort: the stored solution (its targets may lie on edges, which the searched plans avoid)
+        stored = self._stored_plan(state) if len(state) == 0 else None
+        if stored is not None and check.stands(stored.blocks):
+            self.stored_plans += 1
+            log.info("beam planner: the stored solution of %s (%d blocks) replaces the searched plan (%d blocks), "
+                     "which is not robust to the placement noise, nor is any the search found one block longer",
+                     state.task.name, len(stored.blocks), len(plan.blocks))  # fmt: skip
+            return stored
         if len(state) > 0:
             self._fragile.add(task_index)
         return plan

@@ -88,7 +88,7 @@ def test_beam_policy_says_when_it_finds_no_plan_and_records_where(caplog):
     assert sum("no plan reaches the targets of squares_counterweight" in m for m in caplog.messages) == 2
 
 
-def test_from_the_empty_assembly_a_stored_robust_plan_replaces_a_searched_one_that_is_not():
+def test_from_the_empty_assembly_a_stored_robust_plan_replaces_a_searched_one_that_is_not(monkeypatch):
     from bbrl.assembly import Assembly
     from bbrl.search import SearchResult
 
@@ -104,6 +104,8 @@ def test_from_the_empty_assembly_a_stored_robust_plan_replaces_a_searched_one_th
     robust = physics_preset("robust")  # with the robot env's tolerances for observed states (conf/env/robot.yaml)
     physics = Physics(robust.actions, robust.contact.replace(tol=0.03, angle_tol_deg=3.0))
     pol = BeamPolicy([task], physics, width=8)
+    # the search for a robust plan one block longer finds none (as the width-64 beam on t11)
+    monkeypatch.setattr("bbrl.planners.best_plan", lambda *a, **k: SearchResult(task.name, False, (), 0.0, 0, 0.0, 8))
     r = pol._robust(0, Assembly(task), searched)
     assert r.blocks == tuple(SOLUTIONS[task.name]) and pol.stored_plans == 1 and r.stands
     # a task of the same name built differently gets no stored plan; nor does any task with known_plans={}
