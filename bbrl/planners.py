@@ -23,6 +23,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from bbrl import features
+from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
 from bbrl.backend import PlacementNoise
 from bbrl.env import blocks_from_params
@@ -35,6 +36,7 @@ from bbrl.search import (
     SearchResult,
     best_plan,
     nearest_candidate,
+    reach_points,
     verify_plan,
 )
 from bbrl.tasks import Task, benchmark, load_known_solutions
@@ -130,14 +132,16 @@ class BeamPolicy(_RowPolicy):
             within :data:`SNAP_TOLERANCE`) is replaced by one at most a block longer that does, if the
             search finds one. From the empty assembly of a benchmark task where that search finds none,
             the task's stored solution (``known_plans``) is tried last: the beam does not find every
-            robust plan (t11's counterweighted lever, stored by hand, is one it misses). Not first:
-            stored plans reach targets on edges and corners (t03, t07), which a drift uncovers; the
-            check does not count that against them, and the loop then builds on beside the target.
+            robust plan (t11's counterweighted lever, stored by hand, is one it misses). Not first, and
+            only one that covers its targets ``reach_margin`` deep: stored plans reach targets on edges
+            and corners (t03, t07), which a drift uncovers; the check does not count that against them,
+            and the loop then builds on beside the target (both failed so in the closed loop).
         known_plans: Stored plans by task name that may replace a plan from the empty assembly that is
-            not robust to the noise (each must stand in the same closed-loop check, and be a feasible
-            solving sequence under ``physics``: :func:`bbrl.search.verify_plan`); they are used only on
-            a task equal to the benchmark task of that name. ``None``: the benchmark's stored solutions
-            (:func:`bbrl.tasks.load_known_solutions`); ``{}``: none.
+            not robust to the noise (each must stand in the same closed-loop check, be a feasible
+            solving sequence under ``physics`` (:func:`bbrl.search.verify_plan`) and cover every target
+            ``reach_margin`` deep); they are used only on a task equal to the benchmark task of that
+            name. ``None``: the benchmark's stored solutions (:func:`bbrl.tasks.load_known_solutions`);
+            ``{}``: none.
     """
 
     # candidates and reward_field: for the greedy fallback when no plan reaches the targets
@@ -275,9 +279,14 @@ class BeamPolicy(_RowPolicy):
         if self._benchmark.get(state.task.name) != state.task:  # a task of the same name, built differently
             return None
         try:
-            return verify_plan(state.task, list(blocks), self.physics, self.engine)
+            r = verify_plan(state.task, list(blocks), self.physics, self.engine)
         except PlanError:
             return None
+        # as deep as the planner's own plans reach: a target on an edge or a corner is lost to drift (t03, t07)
+        points = reach_points(state.task.target_array, self.reach_margin)
+        polygons = np.stack([b.polygon for b in r.blocks])
+        deep = geo.point_polygon_distance(points.reshape(-1, 2), polygons).min(0) <= geo.EXACT_TOL
+        return r if bool(deep.all()) else None
 
     def choose(self, td: TensorDictBase) -> int:
         idx = _feasible_indices(td)

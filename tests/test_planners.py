@@ -112,3 +112,11 @@ def test_from_the_empty_assembly_a_stored_robust_plan_replaces_a_searched_one_th
     moved = Task(task.name, task.targets, (Obstacle(2.0, 1.2, 1.0),))
     assert pol._stored_plan(Assembly(moved)) is None
     assert BeamPolicy([task], known_plans={})._stored_plan(Assembly(task)) is None
+    # t07's stored towers reach their targets with a corner (x = 3.0, z = 4.0): not 0.1 deep, so not a stored plan
+    towers = TASKS["t07_twin_towers"]
+    corner = (
+        max(b.polygon[:, 0].max() for b in SOLUTIONS[towers.name]),
+        max(b.polygon[:, 1].max() for b in SOLUTIONS[towers.name]),
+    )
+    assert tuple(np.round(corner, 9)) == tuple(towers.targets[1])
+    assert BeamPolicy([towers], physics)._stored_plan(Assembly(towers)) is None

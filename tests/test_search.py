@@ -157,9 +157,9 @@ def test_a_hand_built_plan_is_verified_like_a_search_result_and_gets_the_action_
     name, blocks = read_plan(HAND_BUILT)
     task = task_by_name(name)
     r = verify_plan(task, blocks, ROBUST)
-    assert name == "t11_hook" and r.solved and r.stands and len(r.blocks) == 6
+    assert name == "t11_hook" and r.solved and r.stands and len(r.blocks) == 7
     # written to four decimals; stored as the candidates' poses (the trapezoid on two squares: 2 + sqrt(3)/2 * 5/9)
-    assert r.blocks[3].pose.z == pytest.approx(2.0 + np.sqrt(3) / 2 * 5 / 9, abs=1e-12) and blocks[3].pose.z == 2.4811
+    assert r.blocks[4].pose.z == pytest.approx(2.0 + np.sqrt(3) / 2 * 5 / 9, abs=1e-12) and blocks[4].pose.z == 2.4811
     assert Assembly(task, r.blocks).solved() and stands(r.blocks, DEFAULT_SETTINGS)[0]
     assert r.margin == pytest.approx(1 / 6, abs=1e-3)  # as t12's plan, the same lever mirrored
 
@@ -167,8 +167,8 @@ def test_a_hand_built_plan_is_verified_like_a_search_result_and_gets_the_action_
 def test_a_hand_built_plan_off_the_action_set_or_short_of_the_targets_is_refused(tmp_path):
     task = task_by_name("t11_hook")
     _, blocks = read_plan(HAND_BUILT)
-    off = [*blocks[:3], Block("trapezoid", Pose(3.6, 2.4811, 180.0)), *blocks[4:]]  # 0.1 off its face's offsets
-    with pytest.raises(PlanError, match="block 3 .* not a feasible placement"):
+    off = [*blocks[:4], Block("trapezoid", Pose(3.6, 2.4811, 180.0)), *blocks[5:]]  # 0.1 off its face's offsets
+    with pytest.raises(PlanError, match="block 4 .* not a feasible placement"):
         verify_plan(task, off, ROBUST)
     with pytest.raises(PlanError, match="do not reach every target"):
         verify_plan(task, blocks[:-1], ROBUST)
