@@ -43,6 +43,7 @@ tasks:
   kind: benchmark
   names: null
   files: []
+  transform: none
 features:
   size: 64
   sigma: 2.0
@@ -57,6 +58,7 @@ agent:
   - 32
   - 64
   residual: true
+  reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
   batch_size: 32
@@ -66,17 +68,22 @@ agent:
   working_set: 256
   target_eval: online
   q_loss_weight: 0.0
+  reach_count_weight: 0.0
   n_step: 5
   dead_end_cost: false
   epsilon_start: 0.5
   epsilon_end: 0.05
   epsilon_decay_episodes: 25
   hindsight: true
+  return_bound: false
   bf16: true
   grad_clip: 10.0
   candidate_chunk: 256
 buffer:
   capacity: 16000
+  priority_alpha: 0.0
+  priority_beta: 0.0
+  priority_eps: 0.01
 logger:
   backend: csv
   record: final
@@ -152,6 +159,6 @@ engine:
   max_speed: 500.0
 seed: 0
 device: cpu
-torch_threads: 1
+torch_threads: null
 resume: null
 stop_after_episode: null

@@ -58,8 +58,10 @@ agent:
   - 32
   - 64
   residual: true
+  reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
+  lr_end: 0.0005
   batch_size: 32
   episodes: 50
   n_policy_iter: 2
@@ -67,22 +69,28 @@ agent:
   working_set: 256
   target_eval: online
   q_loss_weight: 0.0
+  reach_count_weight: 0.0
   n_step: 5
   dead_end_cost: false
   epsilon_start: 0.5
   epsilon_end: 0.05
   epsilon_decay_episodes: 25
   hindsight: true
+  store_greedy: false
+  return_bound: false
   bf16: true
   grad_clip: 10.0
   candidate_chunk: 256
 buffer:
   capacity: 16000
+  priority_alpha: 0.0
+  priority_beta: 0.0
+  priority_eps: 0.01
 logger:
   backend: csv
   record: final
   record_every: 10
-  progress: false
+  progress: true
 debug:
   profile: none
 robot:

@@ -7,7 +7,7 @@ env:
     bias_xz:
     - 0.0
     - 0.0
-    seed: 0
+    seed: 1
     engine:
       _target_: bbrl.world.EngineSettings
       mu: 0.8
@@ -58,7 +58,6 @@ agent:
   - 32
   - 64
   residual: true
-  reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
   batch_size: 32
@@ -68,22 +67,17 @@ agent:
   working_set: 256
   target_eval: online
   q_loss_weight: 0.0
-  reach_count_weight: 0.0
   n_step: 5
   dead_end_cost: false
   epsilon_start: 0.5
   epsilon_end: 0.05
   epsilon_decay_episodes: 25
   hindsight: true
-  return_bound: false
   bf16: true
   grad_clip: 10.0
   candidate_chunk: 256
 buffer:
   capacity: 16000
-  priority_alpha: 0.0
-  priority_beta: 0.0
-  priority_eps: 0.01
 logger:
   backend: csv
   record: final
@@ -101,7 +95,7 @@ robot:
     - 0.0
     bias_theta_deg: 0.0
     pick_failure_prob: 0.0
-    seed: 0
+    seed: 1
     engine:
       _target_: bbrl.world.EngineSettings
       mu: 0.8
@@ -157,8 +151,8 @@ engine:
   move_tol: 0.15
   turn_tol_deg: 10.0
   max_speed: 500.0
-seed: 0
+seed: 1
 device: cpu
-torch_threads: null
+torch_threads: 1
 resume: null
 stop_after_episode: null
