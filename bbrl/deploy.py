@@ -19,7 +19,8 @@ Per run directory:
 * ``deploy_summary.json`` — per task: trials, successes, outcomes, mean and max placement
   offset normalised by the block size (the paper's Table 1), the planner's replans, how often a plan
   not robust to placement noise was replaced by one that is (``robust_replans``) and how often a plan
-  that falls in the engine even placed exactly was taken (``falling_plans``), the observed block
+  that falls in the engine even placed exactly was taken (``falling_plans``), how often the task's stored
+  solution was taken as the last resort from the empty assembly (``stored_plans``), the observed block
   counts where it found no plan (``no_plan_at_blocks``), and totals.
 
 Offsets count only blocks whose new marker the camera detected on a moving cell (not a
@@ -128,7 +129,7 @@ def _collapse_kind(info: dict[str, object]) -> str:
 
 
 #: A planner's counters that the summary reports per task (:class:`bbrl.planners.BeamPolicy`).
-PLANNER_COUNTERS = ("robust_replans", "falling_plans")
+PLANNER_COUNTERS = ("robust_replans", "falling_plans", "stored_plans")
 
 
 def summarize_deploy(results: list[EpisodeResult], replans: list[int | None] | None = None,

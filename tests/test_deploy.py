@@ -373,11 +373,16 @@ def test_the_planners_counters_are_summed_per_task_and_in_the_totals():
         return EpisodeResult(task, 0, True, 3, 1.0, 1.0, "solved", [], 0.1)
 
     results = [result("a"), result("a"), result("b")]
-    counters = [{"robust_replans": 2, "falling_plans": 0}, {"robust_replans": 1, "falling_plans": 1}, None]
+    counters = [{"robust_replans": 2, "falling_plans": 0, "stored_plans": 1},
+                {"robust_replans": 1, "falling_plans": 1, "stored_plans": 0}, None]  # fmt: skip
     s = summarize_deploy(results, counters=counters)
-    assert (s["tasks"]["a"]["robust_replans"], s["tasks"]["a"]["falling_plans"]) == (3, 1)
+    assert (s["tasks"]["a"]["robust_replans"], s["tasks"]["a"]["falling_plans"], s["tasks"]["a"]["stored_plans"]) == (
+        3,
+        1,
+        1,
+    )
     assert (s["tasks"]["b"]["robust_replans"], s["tasks"]["b"]["falling_plans"]) == (0, 0)  # not a planner
-    assert (s["totals"]["robust_replans"], s["totals"]["falling_plans"]) == (3, 1)
+    assert (s["totals"]["robust_replans"], s["totals"]["falling_plans"], s["totals"]["stored_plans"]) == (3, 1, 1)
 
 
 @pytest.mark.parametrize("name", ["evaluate", "deploy"])
