@@ -61,8 +61,8 @@ class Assembly:
         """Whether every block is valid with respect to the others, the space and the obstacles."""
         polys = self.polygons
         obstacles = self.task.obstacle_polygons
-        tol = physics.contact.tol
-        return all(is_valid(polys[i], np.delete(polys, i, 0), obstacles, tol) for i in range(len(polys)))
+        pen, clear = physics.contact.max_penetration, physics.contact.min_clearance
+        return all(is_valid(polys[i], np.delete(polys, i, 0), obstacles, pen, clear) for i in range(len(polys)))
 
     def stability(self, physics: Physics = Physics(), margin: bool = True) -> stability.StabilityResult:
         """Rigid-block equilibrium of the assembly (floor at z = 0) under ``physics.contact``."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Optional
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig
@@ -44,6 +44,8 @@ class PhysicsConfig:
     mu: float = MISSING
     side_mu: float = MISSING
     tol: float = MISSING
+    penetration: Optional[float] = MISSING  # null: tol
+    clearance: Optional[float] = MISSING  # null: tol
     angle_tol_deg: float = MISSING
     inset: float = MISSING
     min_margin: float = MISSING
@@ -233,7 +235,8 @@ def tasks_from(cfg: DictConfig | TasksConfig) -> list[Task]:
 def contact_from(cfg: DictConfig | PhysicsConfig) -> ContactModel:
     """The :class:`~bbrl.stability.ContactModel` of an ``env.physics`` config."""
     return ContactModel(mu=cfg.mu, side_mu=cfg.side_mu, tol=cfg.tol, angle_tol_deg=cfg.angle_tol_deg,
-                        inset=cfg.inset, min_margin=cfg.min_margin)  # fmt: skip
+                        inset=cfg.inset, min_margin=cfg.min_margin, penetration=cfg.penetration,
+                        clearance=cfg.clearance)  # fmt: skip
 
 
 def physics_from(cfg: DictConfig | PhysicsConfig) -> Physics:

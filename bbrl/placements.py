@@ -330,16 +330,25 @@ def _separation_bound(shape_index: int) -> float:
     return geo.separation_bound(geo.SHAPES[geo.SHAPE_NAMES[shape_index]].vertices[None])
 
 
-def valid_mask(c: Candidates, polygons: Array, obstacles: Array, tol: float = geo.EXACT_TOL) -> NDArray[np.bool_]:
+def valid_mask(
+    c: Candidates,
+    polygons: Array,
+    obstacles: Array,
+    penetration: float = geo.EXACT_TOL,
+    clearance: float | None = None,
+) -> NDArray[np.bool_]:
     """Validity of each candidate: inside the space, no overlap with blocks, no obstacle contact.
 
-    Obstacles need a separation ``> tol``, placed blocks ``>= -tol``. The separating-axis test
+    Placed blocks need a separation ``>= -penetration``, obstacles ``> clearance``, and the space's
+    bounds may be passed by ``clearance`` (None: ``penetration``; the :class:`ContactModel` fields of
+    the same names). The separating-axis test
     runs only on pairs whose bounding boxes are close enough for the answer to be in doubt;
     the others are decided by the box gap (:func:`bbrl.geometry.separation_bound`; candidate
     polygons are rigid copies of their shape, so the shapes' bound holds).
     """
+    clearance = penetration if clearance is None else clearance
     boxes = geo.bounding_boxes(c.polygon)
-    ok = geo.inside_space(c.polygon, tol, boxes)
+    ok = geo.inside_space(c.polygon, clearance, boxes)
     if len(c) == 0:
         return ok
     present = np.nonzero(np.bincount(c.shape, minlength=len(geo.SHAPE_NAMES)))[0]
@@ -349,7 +358,7 @@ def valid_mask(c: Candidates, polygons: Array, obstacles: Array, tol: float = ge
             continue
         idx = np.nonzero(ok)[0]
         gap = geo.box_gaps((boxes[0][idx], boxes[1][idx]), geo.bounding_boxes(others))
-        threshold = tol if is_obstacle else -tol
+        threshold = clearance if is_obstacle else -penetration
         decided = (gap > 0) & (gap * bound > threshold + 1e-9)
         i, j = np.nonzero(~decided)
         if len(i) == 0:
@@ -359,14 +368,21 @@ def valid_mask(c: Candidates, polygons: Array, obstacles: Array, tol: float = ge
     return ok
 
 
-def is_valid(poly: Array, polygons: Array, obstacles: Array, tol: float = geo.EXACT_TOL) -> bool:
+def is_valid(
+    poly: Array,
+    polygons: Array,
+    obstacles: Array,
+    penetration: float = geo.EXACT_TOL,
+    clearance: float | None = None,
+) -> bool:
     """Validity of one block polygon against an assembly and obstacles (same rules as :func:`valid_mask`)."""
+    clearance = penetration if clearance is None else clearance
     one = poly[None]
-    if not geo.inside_space(one, tol)[0]:
+    if not geo.inside_space(one, clearance)[0]:
         return False
-    if len(obstacles) and not (geo.separation(one, obstacles) > tol).all():
+    if len(obstacles) and not (geo.separation(one, obstacles) > clearance).all():
         return False
-    return not (len(polygons) and not (geo.separation(one, polygons) >= -tol).all())
+    return not (len(polygons) and not (geo.separation(one, polygons) >= -penetration).all())
 
 
 @dataclass(frozen=True)
@@ -392,7 +408,7 @@ def feasible_placements(
     """Feasible placements after an assembly of ``polygons`` ``(n, 4, 2)`` (assumed standing)."""
     polygons = np.asarray(polygons, np.float64).reshape(-1, 4, 2)
     cands = enumerate_candidates(polygons, shapes, actions)
-    valid = cands.subset(np.nonzero(valid_mask(cands, polygons, obstacles, contact.tol))[0])
+    valid = cands.subset(np.nonzero(valid_mask(cands, polygons, obstacles, contact.max_penetration, contact.min_clearance))[0])
     if len(valid) == 0:
         return FeasibleSet(valid, len(cands), 0, 0)
     ctx = StabilityContext(polygons, contact)

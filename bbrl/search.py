@@ -505,7 +505,7 @@ def greedy_reward(task: Task, physics: Physics = Physics(), start: Assembly | No
 
     def done(a: Assembly) -> bool:
         if reach_margin <= 0:
-            return a.solved(physics.contact.tol)
+            return a.solved()  # the env's test: a target lies in or on a block (no contact distance)
         return len(a) > 0 and bool((_target_distances(points, a.polygons) <= geo.EXACT_TOL).all())
 
     expanded = 0

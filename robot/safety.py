@@ -77,7 +77,7 @@ class Safety:
             only the held block sweeps the path.
         move_threshold: a previously placed block that moved more than this is a collapse.
         turn_threshold_deg: one that turned more than this is a collapse.
-        contact: the contact model of the workspace checks (``contact.tol``) and of the optional
+        contact: the contact model of the workspace checks (``contact.min_clearance``) and of the optional
             RBE check of the observed structure (a tolerant one: observations are noisy).
         check_stability: run that RBE check of the observed structure (off by default in the
             config: whether blocks fell is judged from what moved — re-running RBE on noisy
@@ -136,7 +136,7 @@ class Safety:
         poly = Block(shape, pose).polygon
         (x0, x1), (z0, z1) = self.x_limits, self.z_limits
         lo, hi = poly.min(0), poly.max(0)
-        tol = self.contact.tol
+        tol = self.contact.min_clearance
         if lo[0] < x0 - tol or hi[0] > x1 + tol or lo[1] < z0 - tol or hi[1] > z1 + tol:
             raise SafetyError(
                 f"place: the {shape} at ({pose.x:.3f}, {pose.z:.3f}, {pose.theta:.1f}°) spans "
@@ -273,7 +273,7 @@ class Safety:
         """Whether each ``(n, v, 2)`` block lies in the workspace and its approach point under ``max_approach_z``."""
         (x0, x1), (z0, z1) = self.x_limits, self.z_limits
         lo, hi = polys.min(1), polys.max(1)
-        tol = self.contact.tol
+        tol = self.contact.min_clearance
         inside = (lo[:, 0] >= x0 - tol) & (hi[:, 0] <= x1 + tol) & (lo[:, 1] >= z0 - tol) & (hi[:, 1] <= z1 + tol)
         return inside & (hi[:, 1] + self.approach_height <= self.max_approach_z)
 

@@ -196,12 +196,38 @@ def test_valid_mask_equals_the_full_separating_axis_test_on_noisy_states():
             centre = polys.mean(1, keepdims=True)
             polys = np.einsum("nij,nvj->nvi", rot, polys - centre) + centre + rng.normal(0, 0.002, (len(polys), 1, 2))
         c = enumerate_candidates(polys, geo.SHAPE_NAMES)
-        for tol in (1e-6, 1e-3):
-            truth = geo.inside_space(c.polygon, tol)
-            truth &= (geo.separation(c.polygon, obstacles) > tol).all(1)
+        for pen, clear in ((1e-6, 1e-6), (1e-3, 1e-3), (0.06, 0.03), (0.03, 0.06)):
+            truth = geo.inside_space(c.polygon, clear)
+            truth &= (geo.separation(c.polygon, obstacles) > clear).all(1)
             if len(polys):
-                truth &= (geo.separation(c.polygon, polys) >= -tol).all(1)
-            assert np.array_equal(placements.valid_mask(c, polys, obstacles, tol), truth)
+                truth &= (geo.separation(c.polygon, polys) >= -pen).all(1)
+            assert np.array_equal(placements.valid_mask(c, polys, obstacles, pen, clear), truth)
+
+
+def test_penetration_and_clearance_are_separate_tolerances():
+    # Hand-placed squares (side 1): a neighbour 0.04 into the placed block, an obstacle 0.04 away,
+    # a block 0.04 past the space's right wall. Each answers only to its own tolerance.
+    placed = np.stack([sq(0.0, 0.5)])
+    none = np.zeros((0, 4, 2))
+    into = sq(0.96, 0.5)  # overlaps the placed square by 0.04
+    assert not placements.is_valid(into, placed, none, 0.03, 0.10)
+    assert placements.is_valid(into, placed, none, 0.06, 0.0)
+    obstacle = np.stack([geo.box_polygon(2.54, 0.5, 1.0)])  # its left face at x = 2.04: 0.04 from the right face of sq(1.5)
+    near = sq(1.5, 0.5)
+    assert placements.is_valid(near, none, obstacle, 0.10, 0.03)
+    assert not placements.is_valid(near, none, obstacle, 0.0, 0.06)
+    past = sq(geo.X_MAX - 0.46, 0.5)  # its right face 0.04 past X_MAX
+    assert placements.is_valid(past, none, none, 0.0, 0.06)
+    assert not placements.is_valid(past, none, none, 0.10, 0.03)
+    # The contact model carries them to the feasible set: the decoupled robot values, and the single
+    # tol they default to (None follows tol, also through replace).
+    robot = stability.ContactModel(tol=0.10, penetration=0.06, clearance=0.03, angle_tol_deg=3.0)
+    assert (robot.max_penetration, robot.min_clearance) == (0.06, 0.03)
+    one = stability.ContactModel(tol=0.03)
+    assert (one.max_penetration, one.min_clearance) == (0.03, 0.03)
+    assert (one.replace(tol=0.05).max_penetration, one.replace(tol=0.05).min_clearance) == (0.05, 0.05)
+    with pytest.raises(ValueError, match="ContactModel.penetration must be nonnegative"):
+        stability.ContactModel(penetration=-0.01)
 
 
 def test_dedupe_keeps_first_occurrences_even_when_hashes_collide(monkeypatch):

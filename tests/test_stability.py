@@ -523,3 +523,15 @@ def test_pivots_start_from_a_degenerate_nnls_point_and_from_one_given():
     _, _, x = solver_module.feasible_point(pair.A, pair.w)
     right, left = vertex.vertex_margins(pair.A, pair.h, pair.w, x, 100.0)
     assert right == pytest.approx(0.02, abs=1e-12) and left == pytest.approx(0.745, abs=1e-12)
+
+
+def test_check_refuses_overlap_beyond_the_penetration_allowance_not_the_contact_distance():
+    # Two unit squares on the floor, the right one 0.04 into the left one (noise pushed them together).
+    pair = [geo.box_polygon(0.0, 0.5, 1.0), geo.box_polygon(0.96, 0.5, 1.0)]
+    with pytest.raises(stability.InvalidAssemblyError, match="polygons 0 and 1 overlap"):
+        stability.check(pair, ContactModel(tol=0.03, angle_tol_deg=3.0))  # penetration follows tol: 0.03
+    # The same contact distance with its own penetration allowance of 0.06: valid, and each square
+    # stands on the floor (statics by hand: centroid over its own base).
+    assert stability.check(pair, ContactModel(tol=0.03, penetration=0.06, angle_tol_deg=3.0)).stable
+    with pytest.raises(stability.InvalidAssemblyError, match="polygons 0 and 1 overlap"):
+        stability.check(pair, ContactModel(tol=0.10, penetration=0.03, angle_tol_deg=3.0))

@@ -161,7 +161,7 @@ def check(polygons: list | Array, contact: ContactModel | None = None, *, margin
         raise InvalidAssemblyError(f"'contact' must be a ContactModel, got {type(contact).__name__}")
     system = fast.system(polygons, contact)
     if system is None:
-        polys = _validated(polygons, contact.tol)
+        polys = _validated(polygons, contact.max_penetration)
         if len(polys) == 0:
             return StabilityResult(True, MARGIN_CAP if margin else 0.0, STABLE)
         system = equilibrium_matrices(polys, contact)

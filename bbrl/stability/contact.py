@@ -12,7 +12,19 @@ the public :func:`~bbrl.stability.check`, the robot's safety checks) takes one
   side by side have no such squeeze, and every rigid-body engine drops them (RBE's known
   pre-compression limitation). ``side_mu = 0`` keeps normal forces there (a block may still
   lean on its neighbour) but no friction. The paper's RBE: ``side_mu = mu``.
-* ``tol``: contact distance, allowed penetration and obstacle clearance (block units).
+* ``tol``: contact distance (block units): faces this close (and within ``angle_tol_deg``) touch.
+* ``penetration``: how far a block may overlap another block and still be valid (block units);
+  ``None``: ``tol``. Read it as :attr:`ContactModel.max_penetration`.
+* ``clearance``: the separation a block must keep from an obstacle, and how far it may reach past
+  the construction space's bounds (floor included; block units); ``None``: ``tol``. Read it as
+  :attr:`ContactModel.min_clearance`. (:func:`~bbrl.stability.check`, which knows no space, refuses
+  input that overlaps another block or the floor by more than ``penetration``.)
+
+  The three are one value in simulation (exact states). Observed, noisy states need them apart
+  (``conf/env/robot.yaml``): a contact distance large enough to find the faces that a settled block
+  rests on (a wedged keystone sits up to ~0.1 block off its commanded pose), a penetration allowance
+  for the neighbours that noise pushed together, and an obstacle clearance that does not grow with
+  them (a column 0.05 from its obstacle must stay valid).
 * ``angle_tol_deg``: the largest angle between two faces that still counts as flush.
 * ``inset``: every contact segment is shrunk by this much at both ends (block units). 0 is
   the paper's RBE; > 0 keeps the resultant away from the very edge of a contact.
@@ -41,6 +53,9 @@ from bbrl.geometry import EXACT_TOL, Array
 #: is between vertical faces: it gets ``side_mu``.
 SIDE_NORMAL_Z = 0.05
 
+#: Fields that may be None: they then take the value of ``tol``.
+_FOLLOW_TOL = ("penetration", "clearance")
+
 
 @dataclass(frozen=True)
 class ContactModel:
@@ -53,12 +68,16 @@ class ContactModel:
     inset: float = 0.0
     min_margin: float = 0.0
     density: float = 1.0
+    penetration: float | None = None  # None: follows tol (also through replace(tol=...))
+    clearance: float | None = None  # None: follows tol
 
     def __post_init__(self) -> None:
         if self.side_mu is None:
             object.__setattr__(self, "side_mu", self.mu)
         for f in fields(self):
             value = getattr(self, f.name)
+            if value is None and f.name in _FOLLOW_TOL:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"ContactModel.{f.name} must be a finite number, got {value!r}")
             object.__setattr__(self, f.name, float(value))
@@ -66,6 +85,16 @@ class ContactModel:
                 raise ValueError(f"ContactModel.{f.name} must be nonnegative, got {value!r}")
         if self.density <= 0:
             raise ValueError(f"ContactModel.density must be positive, got {self.density!r}")
+
+    @property
+    def max_penetration(self) -> float:
+        """Largest overlap with a placed block that still counts as valid."""
+        return self.tol if self.penetration is None else self.penetration
+
+    @property
+    def min_clearance(self) -> float:
+        """Separation a block must keep from an obstacle (also the largest reach past the space's bounds)."""
+        return self.tol if self.clearance is None else self.clearance
 
     @property
     def robust(self) -> bool:
@@ -79,8 +108,11 @@ class ContactModel:
         side = np.abs(np.asarray(normals)[:, 1]) < SIDE_NORMAL_Z
         return np.where(side, self.side_mu, self.mu)
 
-    def replace(self, **changes: float) -> ContactModel:
-        """A copy with some fields changed (e.g. the plain-RBE view of a robust model)."""
+    def replace(self, **changes: float | None) -> ContactModel:
+        """A copy with some fields changed (e.g. the plain-RBE view of a robust model).
+
+        ``penetration`` / ``clearance`` left at None keep following ``tol``.
+        """
         return ContactModel(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
 
     def plain(self) -> ContactModel:

@@ -41,6 +41,8 @@ backend:
       mu: ${env.physics.mu}
       side_mu: ${env.physics.side_mu}
       tol: ${env.physics.tol}
+      penetration: ${env.physics.penetration}
+      clearance: ${env.physics.clearance}   # the workspace limits' tolerance
       angle_tol_deg: ${env.physics.angle_tol_deg}
       inset: 0.0             # the observed structure is judged by plain (tolerant) RBE, not the robust criterion
       min_margin: 0.0
@@ -50,8 +52,16 @@ backend:
   first_marker_id: 0
   keep_frame: true
   reachability_mask: true    # drop unreachable placements before the policy chooses (false: only abort after)
+# Observed states are noisy (block units): a settled keystone wedged between its neighbours sits up
+# to ~0.1 off its commanded pose, so the contact distance that finds the faces it rests on is 0.10;
+# noise pushes neighbours into each other by up to ~0.05, so placements may overlap blocks by 0.06;
+# obstacles keep 0.03 (t06's column stands 0.05 from its obstacle, t13's keystone 0.033). Measured
+# on 20 closed-loop noisy draws of the known solutions: t04 10 -> 17, t09 7 -> 16 stand, against one
+# tol of 0.03 (README, "The closed loop"; outputs/reference/closed_loop/keystone/).
 physics:
-  tol: 0.03          # observed states are noisy: contact tolerance in block units
+  tol: 0.10          # contact distance
+  penetration: 0.06  # overlap allowed with a placed block
+  clearance: 0.03    # separation kept from obstacles; reach past the workspace limits
   angle_tol_deg: 3.0
 # Observed (noisy) states break the coincidences that merge placements of an exact state, so they
 # have more feasible placements (t07 with 8 observed blocks: 164); a state with more still raises.

@@ -5,6 +5,8 @@ name: rbe
 mu: 0.8
 side_mu: 0.8        # as mu: the paper's RBE
 tol: 1.0e-3          # as physics=robust: tolerances are not what the ablation changes
+penetration: null    # overlap allowed with a placed block (null: tol)
+clearance: null      # separation kept from obstacles, reach past the space bounds (null: tol)
 angle_tol_deg: 1.0
 inset: 0.0
 min_margin: 0.0

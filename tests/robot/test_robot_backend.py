@@ -166,10 +166,13 @@ def test_hydra_configs_instantiate_the_backend_from_plain_arguments(robot, monke
     monkeypatch.setenv("BBRL_RWS_USER", "nobody")
     monkeypatch.setenv("BBRL_RWS_PASSWORD", "unused")
     cfg = _compose(robot)
-    assert cfg.env.name == "robot" and cfg.env.physics.tol == 0.03
+    assert cfg.env.name == "robot" and cfg.env.physics.tol == 0.10
     backend = instantiate(cfg.env.backend)
     assert isinstance(backend, RobotBackend)
-    assert backend.safety.contact.tol == cfg.env.physics.tol == 0.03
+    contact = backend.safety.contact  # the env's three tolerances reach the safety checks, each its own
+    assert (contact.tol, contact.max_penetration, contact.min_clearance) == (0.10, 0.06, 0.03)
+    env_contact = config.physics_from(cfg.env.physics).contact  # and the env's feasible set
+    assert (env_contact.tol, env_contact.max_penetration, env_contact.min_clearance) == (0.10, 0.06, 0.03)
     assert backend.safety.contact.mu == cfg.env.physics.mu
     if robot == "rws":
         assert backend.driver.live is False
