@@ -51,6 +51,7 @@ def make_policy(
     plan_tolerance: float,
     plan_angle_tolerance_deg: float,
     plan_noise_draws: int,
+    plan_stored_fallback: bool = True,
     checkpoint: str | None,
     device: str,
     feature_spec: FeatureSpec | None = None,
@@ -66,6 +67,8 @@ def make_policy(
         plan_tolerance: The beam planner keeps its plan while every observed block is this close to it.
         plan_angle_tolerance_deg: ... and turned by at most this much.
         plan_noise_draws: The beam planner's closed-loop noisy engine replays a plan must survive (0: none).
+        plan_stored_fallback: The beam planner may take a benchmark task's stored solution as the last resort
+            when no searched plan passes that check (:class:`bbrl.planners.BeamPolicy`, ``known_plans``).
         checkpoint: A policy file (``policy.pt``), a training checkpoint or a run directory (``checkpoint`` only).
         device: Where the trained network runs (``checkpoint`` only).
         feature_spec: The env's features; a trained policy with other features is refused (``checkpoint`` only).
@@ -76,7 +79,8 @@ def make_policy(
         return GreedyPolicy()
     if name == "beam":
         return BeamPolicy(tasks, physics, width=beam_width, plan_tolerance=plan_tolerance,
-                          plan_angle_tolerance_deg=plan_angle_tolerance_deg, noise_draws=plan_noise_draws)  # fmt: skip
+                          plan_angle_tolerance_deg=plan_angle_tolerance_deg, noise_draws=plan_noise_draws,
+                          known_plans=None if plan_stored_fallback else {})  # fmt: skip
     if name == "checkpoint":
         if not checkpoint:
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a .pt file or a training run directory)")
@@ -91,7 +95,8 @@ def policy_from(cfg: DictConfig, tasks: list[Task], physics: Physics) -> TensorD
     return make_policy(str(cfg.policy), tasks, physics, seed=int(cfg.seed), beam_width=int(cfg.beam_width),
                        plan_tolerance=float(cfg.plan_tolerance),
                        plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg),
-                       plan_noise_draws=int(cfg.plan_noise_draws), checkpoint=cfg.checkpoint,
+                       plan_noise_draws=int(cfg.plan_noise_draws),
+                       plan_stored_fallback=bool(cfg.plan_stored_fallback), checkpoint=cfg.checkpoint,
                        device=str(cfg.device), feature_spec=config.features_from(cfg.features))  # fmt: skip
 
 

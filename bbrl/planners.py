@@ -188,6 +188,11 @@ class BeamPolicy(_RowPolicy):
         #: How often a stored plan replaced a plan from the empty assembly that was not robust to the noise.
         self.stored_plans = 0
 
+    @property
+    def uses_stored_plans(self) -> bool:
+        """Whether a stored plan may be the last resort (``known_plans`` not ``{}``)."""
+        return self._known_plans is None or bool(self._known_plans)
+
     def plan(self, task_index: int, state: Assembly, replan: bool = False) -> tuple[Block, ...]:
         """The plan for the task (a whole assembly); made from ``state`` when there is none yet or ``replan``.
 

@@ -397,6 +397,10 @@ def test_every_policy_setting_reaches_the_policy_it_builds(name):
     beam = policy_from(cfg, tasks, physics)
     assert isinstance(beam, BeamPolicy) and beam.tasks == tasks and beam.physics == physics
     assert (beam.width, beam.plan_tolerance, beam.plan_angle_tolerance_deg, beam.noise_draws) == (5, 0.03, 1.5, 3)
+    assert beam.uses_stored_plans  # the benchmark's stored solutions, loaded when first needed
+    cfg.plan_stored_fallback = False
+    assert not policy_from(cfg, tasks, physics).uses_stored_plans  # none: the fallback is off
+    cfg.plan_stored_fallback = True
     cfg.policy, cfg.seed = "random", 11
     random, same_seed = policy_from(cfg, tasks, physics), RandomPolicy(11)
     td = TensorDict({"action_mask": torch.ones(100, dtype=torch.bool)}, batch_size=[])
