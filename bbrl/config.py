@@ -15,7 +15,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional
+from typing import TYPE_CHECKING, Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig
@@ -44,8 +44,8 @@ class PhysicsConfig:
     mu: float = MISSING
     side_mu: float = MISSING
     tol: float = MISSING
-    penetration: Optional[float] = MISSING  # null: tol
-    clearance: Optional[float] = MISSING  # null: tol
+    penetration: float | None = MISSING  # null: tol
+    clearance: float | None = MISSING  # null: tol
     angle_tol_deg: float = MISSING
     inset: float = MISSING
     min_margin: float = MISSING
@@ -73,6 +73,7 @@ class FeaturesConfig:
     target_radius_px: int = MISSING
     target_channel: str = MISSING
     reach_bonus: float = MISSING
+    reach_at: str = MISSING  # block | target: where phi's reach channel puts a block's reach mass
 
 
 @dataclass
@@ -262,7 +263,7 @@ def features_from(cfg: DictConfig | FeaturesConfig) -> FeatureSpec:
     """The :class:`~bbrl.features.FeatureSpec` of a ``features`` config."""
     return FeatureSpec(size=int(cfg.size), sigma=float(cfg.sigma), cost=float(cfg.cost),
                        target_radius_px=int(cfg.target_radius_px), target_channel=str(cfg.target_channel),
-                       reach_bonus=float(cfg.reach_bonus))  # fmt: skip
+                       reach_bonus=float(cfg.reach_bonus), reach_at=str(cfg.reach_at))  # fmt: skip
 
 
 def backend_from(cfg: DictConfig, **overrides: Any) -> Backend:

@@ -16,10 +16,15 @@ All images are ``d × d`` (default ``d = 64``) over the construction space, pixe
   every pixel is from a target), or with ``target_channel="marks"`` a ``(2 r + 1)²``-pixel
   square around each target (``r = target_radius_px``).
 * **φ(S, A)** has two channels (``CHANNELS``): 0, ``occupancy``, the block image φ(A) above; 1,
-  ``reach``, the same pixels scaled so that they sum to ``a`` per target that the block newly
-  reaches (``a`` = pixels per unit block area; a block reaches a target that lies in or on it,
-  decided exactly from the polygon, as the task's success test does). The env reports that
-  count per candidate (``candidate_reach``); :func:`action_features` builds the two channels.
+  ``reach``, mass ``a`` per target that the block newly reaches (``a`` = pixels per unit block
+  area; a block reaches a target that lies in or on it, decided exactly from the polygon, as the
+  task's success test does). The env reports that count per candidate (``candidate_reach``);
+  :func:`action_features` builds the two channels. Where the mass lies is ``reach_at``:
+  ``block`` (the default) spreads it evenly over the block's pixels; ``target`` puts it on the
+  block's ``REACH_PIXELS`` pixels nearest a target (highest ``G``: the pixels at the target it
+  reaches), so that Ψ's reach channel gathers at the targets, where ξ shows them, whichever
+  block will reach them. Q is the same either way (w's reach channel is constant); what the
+  network has to predict is not.
 * **w(T)** (the env's ``reward_field``, ``(2, d, d)``): channel 0 is ρ(T) = ``(G - C) / a`` with
   ``G = max_t exp(-‖p - t‖² / (2 σ²))`` at every pixel centre ``p`` (each target convolved with a
   unit-peak Gaussian of width ``σ`` block units, combined by the maximum, minus a constant ``C``),
@@ -58,6 +63,10 @@ from bbrl import geometry as geo
 from bbrl.tasks import Task
 
 WINDOW = 16
+#: ``reach_at="target"``: the reach mass of a block lies on its this many pixels nearest a target.
+REACH_PIXELS = 4
+#: Where φ's reach channel puts a block's reach mass (see the module docstring).
+REACH_AT = ("block", "target")
 #: The channels of φ(S, A), Ψ and w(T).
 CHANNELS = ("occupancy", "reach")
 
@@ -76,6 +85,7 @@ class FeatureSpec:
     target_radius_px: int = 1
     target_channel: str = "field"  # ξ's target channel: "field" (the smooth G) or "marks" (small squares)
     reach_bonus: float = 8.0  # B: reward per target newly reached (the reach channel's weight)
+    reach_at: str = "block"  # where the reach channel's mass lies: "block" (its pixels) or "target" (nearest a target)
 
     def __post_init__(self) -> None:
         if self.size < 8:
@@ -88,6 +98,13 @@ class FeatureSpec:
             raise ValueError(f"FeatureSpec.reach_bonus (B) must be nonnegative, got {self.reach_bonus}")
         if self.target_channel not in ("field", "marks"):
             raise ValueError(f"FeatureSpec.target_channel must be 'field' or 'marks', got {self.target_channel!r}")
+        if self.reach_at not in REACH_AT:
+            raise ValueError(f"FeatureSpec.reach_at must be one of {REACH_AT}, got {self.reach_at!r}")
+        if self.reach_at == "target" and self.target_channel != "field":
+            raise ValueError(
+                "FeatureSpec.reach_at='target' finds the targets in the target field G: it needs "
+                f"target_channel='field' (got {self.target_channel!r})"
+            )
 
     @property
     def pitch(self) -> float:
@@ -197,24 +214,41 @@ def reward_field(task: Task, spec: FeatureSpec = FeatureSpec()) -> NDArray[np.fl
     return out
 
 
-def action_features(images, reach):
+def action_features(images, reach, focus=None):
     """φ(S, A) ``(k, 2, d, d)`` float32 from block images ``(k, d, d)`` and targets newly reached ``(k,)``.
 
-    Channel 1 spreads ``reach × a`` evenly over the block's pixels (``a = (d / 10)²`` pixels per unit
-    block area). numpy in, numpy out; torch in, torch out.
+    Channel 1 holds ``reach × a`` (``a = (d / 10)²`` pixels per unit block area): spread evenly over
+    the block's pixels, or, with ``focus`` (ξ's target field ``G`` of each row, ``(k, d, d)``: the
+    ``reach_at="target"`` features), evenly over the block's :data:`REACH_PIXELS` pixels where ``G``
+    is highest, those nearest the target it reaches. numpy in, numpy out; torch in, torch out.
     """
     a = _pixels_per_unit_area(images.shape[-1])
     if not isinstance(images, np.ndarray):
         import torch
 
         img = images.float()
-        n = img.flatten(-2).sum(-1).clamp(min=1.0)
-        r = torch.as_tensor(reach, dtype=torch.float32, device=img.device).reshape(n.shape)
-        return torch.stack([img, img * (r * a / n)[..., None, None]], -3)
+        r = torch.as_tensor(reach, dtype=torch.float32, device=img.device).reshape(img.shape[:-2])
+        if focus is None:
+            n = img.flatten(-2).sum(-1).clamp(min=1.0)
+            return torch.stack([img, img * (r * a / n)[..., None, None]], -3)
+        flat = img.flatten(-2)
+        score = torch.where(flat > 0, focus.float().flatten(-2).expand_as(flat), float("-inf"))
+        idx = score.topk(REACH_PIXELS, -1).indices
+        near = torch.zeros_like(flat).scatter_(-1, idx, flat.gather(-1, idx))  # only the block's own pixels
+        n = near.sum(-1).clamp(min=1.0)
+        return torch.stack([img, (near * (r * a / n)[..., None]).reshape(img.shape)], -3)
     img = np.asarray(images, np.float32)
-    n = np.maximum(img.reshape(*img.shape[:-2], -1).sum(-1), 1.0)
-    r = np.asarray(reach, np.float32).reshape(n.shape)
-    return np.stack([img, img * (r * a / n)[..., None, None]], -3).astype(np.float32)
+    r = np.asarray(reach, np.float32).reshape(img.shape[:-2])
+    if focus is None:
+        n = np.maximum(img.reshape(*img.shape[:-2], -1).sum(-1), 1.0)
+        return np.stack([img, img * (r * a / n)[..., None, None]], -3).astype(np.float32)
+    flat = img.reshape(*img.shape[:-2], -1)
+    score = np.where(flat > 0, np.broadcast_to(np.asarray(focus, np.float32).reshape(flat.shape), flat.shape), -np.inf)
+    idx = np.argsort(-score, -1, kind="stable")[..., :REACH_PIXELS]
+    near = np.zeros_like(flat)
+    np.put_along_axis(near, idx, np.take_along_axis(flat, idx, -1), -1)
+    n = np.maximum(near.sum(-1), 1.0)
+    return np.stack([img, (near * (r * a / n)[..., None]).reshape(img.shape)], -3).astype(np.float32)
 
 
 def rewards(images, field, reach=None):

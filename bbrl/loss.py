@@ -61,7 +61,6 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictParams
 from torchrl.objectives import LossModule
 
-from bbrl.features import action_features
 from bbrl.nets import SuccessorFeatures
 from bbrl.policy import q_values
 
@@ -150,7 +149,7 @@ class SuccessorFeatureLoss(LossModule):
             # n-step targets (replay's target_image, discount); one-step: φ(S, A) and γ.
             head = tensordict.get(k.target_image, None)
             if head is None:
-                head = action_features(action, reach if reach is not None else torch.zeros(len(action)))
+                head = self.value_network.module.phi(action, reach, task)
             head = head.float()
             discount = tensordict.get(k.discount, None)
             discount = self.gamma if discount is None else discount.reshape(-1, 1, 1, 1)

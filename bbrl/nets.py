@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from bbrl.features import CHANNELS, action_features
+from bbrl.features import CHANNELS, REACH_AT, action_features
 
 INPUT_CHANNELS = ("state", "action", "obstacles", "targets")
 
@@ -116,11 +116,14 @@ class SuccessorFeatures(nn.Module):
     """
 
     def __init__(self, widths: Sequence[int], bf16: bool = False, residual: bool = True,
-                 reach_support: float | None = None) -> None:  # fmt: skip
+                 reach_support: float | None = None, reach_at: str = "block") -> None:  # fmt: skip
         super().__init__()
         self.unet = UNet(widths)
         self.bf16 = bool(bf16)
         self.residual = bool(residual)
+        if reach_at not in REACH_AT:
+            raise ValueError(f"reach_at must be one of {REACH_AT} (the features' reach_at), got {reach_at!r}")
+        self.reach_at = str(reach_at)
         if reach_support is not None and not 0.0 < float(reach_support) <= 1.0:
             raise ValueError(f"reach_support must be a level of the target field in (0, 1], got {reach_support}")
         self.reach_support = None if reach_support is None else float(reach_support)
@@ -156,6 +159,10 @@ class SuccessorFeatures(nn.Module):
             out = torch.cat([out[:, :1], out[:, 1:] * near], 1)
         if not self.residual:
             return out
+        return out + self.phi(action, reach, task)
+
+    def phi(self, action: torch.Tensor, reach: torch.Tensor | None, task: torch.Tensor) -> torch.Tensor:
+        """φ(S, A) ``(N, 2, d, d)`` of the features this network was built for (``reach_at``; ``task`` is ξ(T))."""
         if reach is None:
             reach = torch.zeros(len(action), device=action.device)
-        return out + action_features(action, reach)
+        return action_features(action, reach, task[:, 1] if self.reach_at == "target" else None)

@@ -408,7 +408,9 @@ def feasible_placements(
     """Feasible placements after an assembly of ``polygons`` ``(n, 4, 2)`` (assumed standing)."""
     polygons = np.asarray(polygons, np.float64).reshape(-1, 4, 2)
     cands = enumerate_candidates(polygons, shapes, actions)
-    valid = cands.subset(np.nonzero(valid_mask(cands, polygons, obstacles, contact.max_penetration, contact.min_clearance))[0])
+    valid = cands.subset(
+        np.nonzero(valid_mask(cands, polygons, obstacles, contact.max_penetration, contact.min_clearance))[0]
+    )
     if len(valid) == 0:
         return FeasibleSet(valid, len(cands), 0, 0)
     ctx = StabilityContext(polygons, contact)

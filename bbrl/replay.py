@@ -87,6 +87,7 @@ def compact(
     dead_end_future: torch.Tensor | None = None,
     on_policy: bool = True,
     returns: bool = False,
+    focus: torch.Tensor | None = None,
 ) -> tuple[TensorDict, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Stored form of one episode's env transitions, and ``φ(A')`` (its ``ends``, ``reach``) of the greedy choices.
 
@@ -102,6 +103,9 @@ def compact(
     ``on_policy=False`` (a relabelled episode, :mod:`bbrl.hindsight`: its actions were chosen for
     another task, so none is known to be greedy for this one): one-step windows, and no
     rollout choice is offered as ``A'`` (it is computed by the target network when sampled).
+
+    ``focus``: each transition's target field ``G`` ``(n, d, d)`` for φ's reach channel with
+    ``reach_at="target"`` (:func:`bbrl.features.action_features`); ``None``: spread over the block.
 
     ``dead_end_future``: when given and the episode ended in a dead end, the future it cut
     short is charged. Every transition whose window reaches the end gets
@@ -130,7 +134,7 @@ def compact(
     for t in range(n):
         for k in range(int(m[t])):
             weights[t, t + k] = gamma**k
-    phi = action_features(acts, reach)
+    phi = action_features(acts, reach, focus)
     target = torch.einsum("ts,scij->tcij", weights, phi)
     dead_end = (
         dead_end_future is not None and "outcome" in td["next"].keys() and int(td["next", "outcome"][-1]) == DEAD_END
@@ -281,8 +285,13 @@ class TransitionReplay:
         future = None
         if self.dead_end_cost and max_blocks is not None:
             future = self.dead_end_future(int(max_blocks) - int(transitions[-1]["next", "n_blocks"]))
+        focus = None
+        if self.spec.reach_at == "target":  # φ's reach channel at the targets of each transition's task
+            rows = torch.stack([t["task_index"].reshape(()) for t in transitions])
+            focus = self._task_images[rows, 1]
         data, greedy_next, greedy_ends, greedy_reach = compact(transitions, self.n_step, self.gamma, future,
-                                                               on_policy=on_policy, returns=self.returns)  # fmt: skip
+                                                               on_policy=on_policy, returns=self.returns,
+                                                               focus=focus)  # fmt: skip
         idx = self.buffer.extend(data)
         self.priority[idx] = self.max_priority
         self.next_action[idx] = greedy_next

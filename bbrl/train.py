@@ -136,6 +136,7 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
         "bf16": bool(a.bf16),
         "residual": bool(a.residual),
         "reach_support": reach_support_level(float(a.reach_support_radius), env.feature_spec),
+        "reach_at": env.feature_spec.reach_at,  # the residual's φ(S, A) is the features' own
     }
     net = SuccessorFeatures(**net_config).to(device)
     loss = SuccessorFeatureLoss(net, gamma=float(a.gamma), target_eval=str(a.target_eval),

@@ -142,3 +142,39 @@ def test_torch_and_numpy_rewards_agree():
     imgs = rasterize(np.stack([square(0.0, 0.5), square(0.0, 1.5)]))
     rho = reward_field(task)
     assert np.allclose(features.rewards(torch.from_numpy(imgs), torch.from_numpy(rho)).numpy(), rewards(imgs, rho))
+
+
+def test_reach_at_target_puts_the_mass_on_the_block_pixels_nearest_the_target():
+    # The unit square [0, 1]² reaches the target at its corner (1, 1). Pixel (i, j) has its centre at
+    # x = -5 + (j + 1/2) p, z = 10 - (i + 1/2) p (p = 10/64): the block's pixels are i = 58..63,
+    # j = 32..37, and the four nearest (1, 1), by hand: (58, 37) at (0.859, 0.859), d² 0.040;
+    # (58, 36) and (59, 37), 0.108; (59, 36), 0.176 (next: (58, 35) and (60, 37), 0.225).
+    task = Task("t", ((1.0, 1.0),))
+    img = rasterize(square(0.5, 0.5)[None])
+    field = features.target_field(task, SPEC)
+    a = SPEC.pixels_per_unit_area
+    phi = features.action_features(img, [1], field[None])
+    expected = np.zeros((SPEC.size, SPEC.size), np.float32)
+    for i, j in ((58, 37), (58, 36), (59, 37), (59, 36)):
+        expected[i, j] = a / 4
+    assert np.allclose(phi[0, 1], expected)
+    assert np.array_equal(phi[0, 0], img[0].astype(np.float32))  # occupancy unchanged
+    # the same reward as the spread reach channel (w's reach channel is constant), in numpy and torch
+    w = reward_field(task)
+    spread = features.action_features(img, [1])
+    assert float((phi * w).sum()) == pytest.approx(float((spread * w).sum()), rel=1e-6)
+    import torch
+
+    t = features.action_features(torch.from_numpy(img), torch.tensor([1]), torch.from_numpy(field)[None])
+    assert torch.allclose(t[0, 1], torch.from_numpy(expected))
+    # no reach, no mass; two targets reached: twice the mass on the same pixels
+    assert not features.action_features(img, [0], field[None])[0, 1].any()
+    assert np.allclose(features.action_features(img, [2], field[None])[0, 1], 2 * expected)
+
+
+def test_reach_at_is_validated_and_needs_the_target_field():
+    assert FeatureSpec(reach_at="target").reach_at == "target"
+    with pytest.raises(ValueError, match="reach_at must be one of"):
+        FeatureSpec(reach_at="pixels")
+    with pytest.raises(ValueError, match="needs target_channel='field'"):
+        FeatureSpec(reach_at="target", target_channel="marks")

@@ -19,7 +19,10 @@ class ScaledAction(nn.Module):
         self.scale = nn.Parameter(torch.tensor(float(scale)))
 
     def forward(self, state, action, task, ends=None, reach=None):
-        return self.scale * action_features(action, torch.zeros(len(action)) if reach is None else reach)
+        return self.scale * self.phi(action, reach, task)
+
+    def phi(self, action, reach, task):  # the features' phi(S, A) (reach_at=block), as SuccessorFeatures.phi
+        return action_features(action, torch.zeros(len(action)) if reach is None else reach)
 
 
 def images(*pixels, d=4):

@@ -1,4 +1,5 @@
-"""SuccessorFeatures' reach support: the future reach lives only near a target, and no reaching block is cut."""
+"""SuccessorFeatures: the reach support (the future reach lives only near a target; no reaching block is cut)
+and the residual φ(S, A)."""
 
 import math
 
@@ -6,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from bbrl import features
 from bbrl import geometry as geo
 from bbrl.features import FeatureSpec, rasterize, task_image
 from bbrl.nets import SuccessorFeatures
@@ -64,3 +66,19 @@ def test_the_support_needs_the_field_target_channel_and_a_valid_radius():
         reach_support_level(-1.0, SPEC)
     with pytest.raises(ValueError, match="reach_support"):
         SuccessorFeatures((4, 8), reach_support=1.5)
+
+
+def test_an_untrained_residual_net_is_the_features_phi_with_the_reach_at_the_target():
+    # reach_at="target": the residual's φ(S, A) puts the reach mass where the features put it, read
+    # off ξ's target field (the unit square [0, 1]² reaching the target at its corner (1, 1)).
+    task = Task("corner", ((1.0, 1.0),))
+    xi = torch.from_numpy(task_image(task, SPEC))[None]
+    action = torch.from_numpy(features.rasterize(np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]])))
+    net = SuccessorFeatures((4, 8), residual=True, reach_at="target")
+    out = net(torch.zeros(1, 64, 64), action, xi, reach=torch.tensor([1]))
+    assert torch.allclose(out, torch.from_numpy(features.action_features(action.numpy(), [1], xi[:, 1].numpy())))
+    assert int((out[0, 1] > 0).sum()) == features.REACH_PIXELS
+    spread = SuccessorFeatures((4, 8), residual=True)(torch.zeros(1, 64, 64), action, xi, reach=torch.tensor([1]))
+    assert int((spread[0, 1] > 0).sum()) == int(action.sum())  # the default: over the whole block
+    with pytest.raises(ValueError, match="reach_at must be one of"):
+        SuccessorFeatures((4, 8), reach_at="pixels")

@@ -212,7 +212,9 @@ def test_penetration_and_clearance_are_separate_tolerances():
     into = sq(0.96, 0.5)  # overlaps the placed square by 0.04
     assert not placements.is_valid(into, placed, none, 0.03, 0.10)
     assert placements.is_valid(into, placed, none, 0.06, 0.0)
-    obstacle = np.stack([geo.box_polygon(2.54, 0.5, 1.0)])  # its left face at x = 2.04: 0.04 from the right face of sq(1.5)
+    obstacle = np.stack(
+        [geo.box_polygon(2.54, 0.5, 1.0)]
+    )  # its left face at x = 2.04: 0.04 from the right face of sq(1.5)
     near = sq(1.5, 0.5)
     assert placements.is_valid(near, none, obstacle, 0.10, 0.03)
     assert not placements.is_valid(near, none, obstacle, 0.0, 0.06)

@@ -184,3 +184,28 @@ def test_a_precomputed_next_successor_is_refused_with_online_evaluation():
     td["next_successor"] = torch.zeros(1, 2, 4, 4)
     with pytest.raises(ValueError, match="target_eval='target'"):
         loss(td)
+
+
+def test_with_reach_at_target_the_stored_targets_reach_mass_lies_at_the_target():
+    # Two squares build a column at x = -2; the second reaches the target (-2, 2), the midpoint of
+    # its top face. Its pixels nearest the target, by hand (pixel (i, j) at x = -5 + (j + 1/2) p,
+    # z = 10 - (i + 1/2) p, p = 10/64): (51, 19) d² 0.0044, (51, 18) 0.0141, (52, 19) and (51, 20)
+    # 0.0434 (next (52, 18), 0.0532). The first transition's 5-step target (the episode ends at its
+    # second step) holds γ · a / 4 on each of them in the reach channel, and nothing elsewhere.
+    from bbrl import features
+    from bbrl.env import AssemblyEnv
+
+    task = Task("column", ((-2.0, 2.0),), max_blocks=3)
+    spec = FeatureSpec(reach_at="target")
+    env = AssemblyEnv([task], feature_spec=spec)
+    replay = TransitionReplay(8, 2, spec, seed=0, n_step=5, gamma=0.9, task_images=env.task_images,
+                              reward_fields=env.reward_fields)  # fmt: skip
+    steps = _play(task, BLOCKS[:2])
+    assert int(steps[-1]["next", "targets_reached"]) == 1
+    replay.add_episode(steps, version=0, max_blocks=task.max_blocks)
+    stored = replay.buffer[:2]
+    expected = torch.zeros(64, 64)
+    for i, j in ((51, 19), (51, 18), (52, 19), (51, 20)):
+        expected[i, j] = 0.9 * spec.pixels_per_unit_area / features.REACH_PIXELS
+    assert torch.allclose(stored["target_image"][0, 1].float(), expected, atol=1e-2)
+    assert torch.allclose(stored["target_image"][1, 1].float(), expected / 0.9, atol=1e-2)

@@ -250,7 +250,7 @@ def _columns(rows: Array, touched: NDArray[np.int64], kf: int, centroids: Array,
 def system(polygons: object, contact: ContactModel) -> EquilibriumSystem | None:
     """The :class:`EquilibriumSystem` of valid polygons of one vertex count; None where the general path decides."""
     if contact.tol < 1e-9 or contact.inset > 0 or contact.max_penetration != contact.tol:
-        return None  # the overlap test would need the separation bound (or its own tolerance); insets: the general assembly
+        return None  # the overlap test needs the separation bound (or its own tolerance); insets: the general path
     if not isinstance(polygons, (list, tuple, np.ndarray)) or len(polygons) == 0:
         return None
     tol = contact.tol
