@@ -4,7 +4,7 @@ residual: true              # Psi = phi(A) + U-Net output: the network learns on
 reach_support_radius: 0.0   # > 0: the future reach is predicted only within this many block units of a target (bbrl/nets.py)
 gamma: 0.9
 lr: 5.0e-4
-lr_end: 5.0e-4               # learning rate of the last episode, linear from lr (= lr: constant, the paper)
+lr_end: 5.0e-5              # learning rate of the last episode, linear from lr (5e-4: constant, the paper); README
 batch_size: 32              # B
 episodes: 50                # M
 n_policy_iter: 2            # target-network updates per episode
