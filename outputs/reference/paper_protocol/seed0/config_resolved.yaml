@@ -61,6 +61,7 @@ agent:
   reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
+  lr_end: 5.0e-05
   batch_size: 32
   episodes: 50
   n_policy_iter: 2
@@ -75,6 +76,7 @@ agent:
   epsilon_end: 0.05
   epsilon_decay_episodes: 25
   hindsight: true
+  store_greedy: false
   return_bound: false
   bf16: true
   grad_clip: 10.0

@@ -61,7 +61,7 @@ agent:
   reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
-  lr_end: 0.0005
+  lr_end: 5.0e-05
   batch_size: 32
   episodes: 50
   n_policy_iter: 2
@@ -90,7 +90,7 @@ logger:
   backend: csv
   record: final
   record_every: 10
-  progress: true
+  progress: false
 debug:
   profile: none
 robot:

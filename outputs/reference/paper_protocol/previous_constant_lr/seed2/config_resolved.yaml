@@ -7,7 +7,7 @@ env:
     bias_xz:
     - 0.0
     - 0.0
-    seed: 0
+    seed: 2
     engine:
       _target_: bbrl.world.EngineSettings
       mu: 0.8
@@ -61,7 +61,7 @@ agent:
   reach_support_radius: 0.0
   gamma: 0.9
   lr: 0.0005
-  lr_end: 5.0e-05
+  lr_end: 0.0005
   batch_size: 32
   episodes: 50
   n_policy_iter: 2
@@ -90,7 +90,7 @@ logger:
   backend: csv
   record: final
   record_every: 10
-  progress: false
+  progress: true
 debug:
   profile: none
 robot:
@@ -103,7 +103,7 @@ robot:
     - 0.0
     bias_theta_deg: 0.0
     pick_failure_prob: 0.0
-    seed: 0
+    seed: 2
     engine:
       _target_: bbrl.world.EngineSettings
       mu: 0.8
@@ -159,8 +159,8 @@ engine:
   move_tol: 0.15
   turn_tol_deg: 10.0
   max_speed: 500.0
-seed: 0
+seed: 2
 device: cpu
-torch_threads: null
+torch_threads: 1
 resume: null
 stop_after_episode: null
