@@ -181,6 +181,7 @@ class EvalConfig:
     plan_tolerance: float = MISSING  # a planner keeps its plan while every block is this close to it
     plan_angle_tolerance_deg: float = MISSING  # ... and turned by at most this much (degrees)
     plan_noise_draws: int = MISSING  # beam: closed-loop noisy engine replays a plan must survive (0: none)
+    plan_noise_fraction: float = MISSING  # beam: ... in at least this fraction of them
     plan_stored_fallback: bool = MISSING  # beam: a benchmark task's stored solution as the last resort
     progress: bool = MISSING  # a progress bar over the episodes (shown only when stderr is a terminal)
     device: str = MISSING

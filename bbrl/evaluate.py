@@ -51,6 +51,7 @@ def make_policy(
     plan_tolerance: float,
     plan_angle_tolerance_deg: float,
     plan_noise_draws: int,
+    plan_noise_fraction: float = 0.8,
     plan_stored_fallback: bool = True,
     checkpoint: str | None,
     device: str,
@@ -67,6 +68,7 @@ def make_policy(
         plan_tolerance: The beam planner keeps its plan while every observed block is this close to it.
         plan_angle_tolerance_deg: ... and turned by at most this much.
         plan_noise_draws: The beam planner's closed-loop noisy engine replays a plan must survive (0: none).
+        plan_noise_fraction: ... in at least this fraction of them.
         plan_stored_fallback: The beam planner may take a benchmark task's stored solution as the last resort
             when no searched plan passes that check (:class:`bbrl.planners.BeamPolicy`, ``known_plans``).
         checkpoint: A policy file (``policy.pt``), a training checkpoint or a run directory (``checkpoint`` only).
@@ -80,6 +82,7 @@ def make_policy(
     if name == "beam":
         return BeamPolicy(tasks, physics, width=beam_width, plan_tolerance=plan_tolerance,
                           plan_angle_tolerance_deg=plan_angle_tolerance_deg, noise_draws=plan_noise_draws,
+                          noise_fraction=plan_noise_fraction,
                           known_plans=None if plan_stored_fallback else {})  # fmt: skip
     if name == "checkpoint":
         if not checkpoint:
@@ -95,7 +98,7 @@ def policy_from(cfg: DictConfig, tasks: list[Task], physics: Physics) -> TensorD
     return make_policy(str(cfg.policy), tasks, physics, seed=int(cfg.seed), beam_width=int(cfg.beam_width),
                        plan_tolerance=float(cfg.plan_tolerance),
                        plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg),
-                       plan_noise_draws=int(cfg.plan_noise_draws),
+                       plan_noise_draws=int(cfg.plan_noise_draws), plan_noise_fraction=float(cfg.plan_noise_fraction),
                        plan_stored_fallback=bool(cfg.plan_stored_fallback), checkpoint=cfg.checkpoint,
                        device=str(cfg.device), feature_spec=config.features_from(cfg.features))  # fmt: skip
 

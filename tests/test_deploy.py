@@ -390,13 +390,14 @@ def test_every_policy_setting_reaches_the_policy_it_builds(name):
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         base = ["env=robot", "robot=sim"] if name == "deploy" else []
         cfg = compose(name, overrides=[*base, "policy=beam", "beam_width=5", "plan_tolerance=0.03",
-                                       "plan_angle_tolerance_deg=1.5", "plan_noise_draws=3",
+                                       "plan_angle_tolerance_deg=1.5", "plan_noise_draws=3", "plan_noise_fraction=0.9",
                                        "tasks.names=[t02]"])  # fmt: skip
     tasks = tasks_from(cfg.tasks)
     physics = physics_from(cfg.env.physics)
     beam = policy_from(cfg, tasks, physics)
     assert isinstance(beam, BeamPolicy) and beam.tasks == tasks and beam.physics == physics
     assert (beam.width, beam.plan_tolerance, beam.plan_angle_tolerance_deg, beam.noise_draws) == (5, 0.03, 1.5, 3)
+    assert beam.noise_fraction == 0.9
     assert beam.uses_stored_plans  # the benchmark's stored solutions, loaded when first needed
     cfg.plan_stored_fallback = False
     assert not policy_from(cfg, tasks, physics).uses_stored_plans  # none: the fallback is off
