@@ -6,4 +6,4 @@ reach_bonus: 8.0       # B: reward per target newly reached (phi's reach channel
 target_radius_px: 1    # half-width of the target marks (target_channel=marks only)
 target_channel: field  # xi's target channel: the smooth field G, or marks (3x3 squares)
 reach_at: block        # phi's reach channel: spread over the reaching block (block), or on its 4 pixels
-                       # nearest the target it reaches (target: Psi's reach mass gathers at the targets)
+                       # nearest the target it reaches (target: Psi's reach mass gathers at the targets; measured no better, README)
