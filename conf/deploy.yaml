@@ -17,9 +17,10 @@ beam_width: 64
 plan_tolerance: 0.1    # block units: the planner follows its plan while the next planned block has a feasible
                        # candidate this close in the observed state (placement noise: 0.025), else plans again
 plan_angle_tolerance_deg: 5.0  # degrees: ... and turned by at most this much
-plan_noise_draws: 10   # beam: a plan must stand in plan_noise_fraction of 10 closed-loop replays at the paper's placement noise
-                       # (bbrl/planners.py), else one at most a block longer that does replaces it; 0: off
-plan_noise_fraction: 0.9  # beam: ... the fraction of those replays a plan must stand in (0.8: 15/13/14 closed loop, 0.9: 15/14/14)
+plan_noise_draws: 10   # beam: closed-loop noisy engine replays at the paper's placement noise (bbrl/planners.py);
+                       # a plan standing in fewer than plan_noise_fraction of them is replaced by one at most a
+                       # block longer that does; 0: off
+plan_noise_fraction: 0.9  # closed loop, seeds 0-2: 15/13/14 tasks at 0.8, 15/14/14 at 0.9 (README)
 plan_stored_fallback: true  # beam: from the empty assembly, when no searched plan passes that check, the
                        # benchmark task's stored solution is tried last (t11's hand-built lever); false: never
 frames: true

@@ -17,7 +17,7 @@ beam_width: 128
 plan_tolerance: 1.0e-4  # block units: the beam planner plans again when an observed block is farther from its plan
 plan_angle_tolerance_deg: 0.01  # degrees; a block turned by more makes the planner plan again
 plan_noise_draws: 0    # beam: noisy engine replays a plan must survive (0: exact placement, as this world places)
-plan_noise_fraction: 0.9  # beam: ... the fraction of those replays a plan must stand in (0.8: 15/13/14 closed loop, 0.9: 15/14/14)
+plan_noise_fraction: 0.9  # beam: ... the fraction of them a plan must stand in (unused at 0 draws; as conf/deploy.yaml)
 plan_stored_fallback: true  # beam: the stored solution as the last resort after that check (never used at 0 draws)
 progress: true         # a progress bar over the episodes when stderr is a terminal
 device: cpu

@@ -57,7 +57,7 @@ backend:
 # noise pushes neighbours into each other by up to ~0.05, so placements may overlap blocks by 0.06;
 # obstacles keep 0.03 (t06's column stands 0.05 from its obstacle, t13's keystone 0.033). Measured
 # on 20 closed-loop noisy draws of the known solutions: t04 10 -> 17, t09 7 -> 16 stand, against one
-# tol of 0.03 (README, "The closed loop"; outputs/reference/closed_loop/keystone/).
+# tol of 0.03 (README, "Closed-loop results"; outputs/reference/closed_loop/README.md).
 physics:
   tol: 0.10          # contact distance
   penetration: 0.06  # overlap allowed with a placed block
