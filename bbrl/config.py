@@ -111,6 +111,8 @@ class AgentConfig:
     epsilon_decay_episodes: int = MISSING
     hindsight: bool = MISSING
     store_greedy: bool = MISSING
+    restarts: int = MISSING
+    restart_keep: int = MISSING
     return_bound: bool = MISSING
     bf16: bool = MISSING
     grad_clip: float = MISSING

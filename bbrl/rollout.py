@@ -119,7 +119,7 @@ def _plain(info: dict[str, object]) -> dict[str, object]:
     return out
 
 
-def _command(td: TensorDictBase, action: int) -> Block:
+def commanded_block(td: TensorDictBase, action: int) -> Block:
     """The block that candidate ``action`` of this state places (decoded from ``candidate_params``)."""
     return blocks_from_params(td["candidate_params"][action : action + 1], 1)[0]
 
@@ -195,7 +195,7 @@ def _run(
             with torch.no_grad():
                 td = policy(td)
             action = int(td["action"])
-            command = _command(td, action)
+            command = commanded_block(td, action)
             prev_state, task_img, field_img = td["state"].numpy(), td["task"].numpy(), td["reward_field"].numpy()
             action_img = td["candidates"][action].numpy()
             q = td.get("action_value", None)

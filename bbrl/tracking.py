@@ -7,7 +7,8 @@
       config_resolved.yaml       the resolved config
       meta.json                  git commit and dirty flag, package versions, seed, command, host
       metrics.csv                one row per episode (train/*, loss/*, perf/*), rewritten each episode
-      records.csv                one row per (episode, task, kind): greedy pass or exploring rollout;
+      records.csv                one row per (episode, task, kind): greedy pass, exploring rollout or
+                                 rollout restarted from an archived prefix (agent.restarts);
                                  solved, stands (solved and standing in the engine, placed exactly),
                                  blocks, return, outcome
       logs/                      torchrl logger output (CSV scalars, or TensorBoard events)

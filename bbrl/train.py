@@ -47,6 +47,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.objectives import HardUpdate
 
 from bbrl import config, features
+from bbrl.archive import EpisodeArchive, PrefixPolicy, Trajectory, placement_key, trajectory_of
 from bbrl.env import AssemblyEnv
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
@@ -55,7 +56,7 @@ from bbrl.policy import SuccessorFeaturePolicy, save_policy
 from bbrl.progress import progress_bar
 from bbrl.protocol import first_successes
 from bbrl.replay import TransitionReplay
-from bbrl.rollout import EpisodeResult, recording_path, run_episode, summarize
+from bbrl.rollout import EpisodeResult, commanded_block, recording_path, run_episode, summarize
 from bbrl.tracking import RunTracker, atomic_torch_save
 
 log = logging.getLogger(__name__)
@@ -107,6 +108,9 @@ class Learner:
     optimizer: torch.optim.Optimizer
     replay: TransitionReplay
     policy: SuccessorFeaturePolicy
+    archive: EpisodeArchive  # per task, its best trajectories so far (the restarts' prefixes: agent.restarts)
+    #: per task, whether the last greedy pass solved it (a task it did not gets agent.restarts restarted rollouts)
+    last_greedy_solved: list[bool] = field(default_factory=list)
     target_version: int = 0  # how many times θ̄ ← θ ran (the A' cache is valid for one version)
     grad_steps: int = 0
     hindsight_episodes: int = 0  # relabelled episodes stored (agent.hindsight)
@@ -151,7 +155,11 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
                               returns=bool(a.return_bound), priority_alpha=float(b.priority_alpha),
                               priority_beta=float(b.priority_beta), priority_eps=float(b.priority_eps))  # fmt: skip
     policy = SuccessorFeaturePolicy(net, epsilon=float(a.epsilon_start), seed=seed, chunk=int(a.candidate_chunk))
-    return Learner(net, net_config, loss, target_updater, optimizer, replay, policy)
+    if int(a.restarts) < 0:
+        raise ValueError(f"agent.restarts must be >= 0 extra rollouts per task, got {a.restarts}")
+    archive = EpisodeArchive(len(env.tasks), int(a.restart_keep), seed=seed + 7919)
+    return Learner(net, net_config, loss, target_updater, optimizer, replay, policy, archive,
+                   last_greedy_solved=[True] * len(env.tasks))  # fmt: skip
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
@@ -192,8 +200,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             # fixed-size frame batches that cut across episodes and tasks.
             with timers("rollout"):
                 results = [_collect(env, learner, ti, cfg, run_dir, episode) for ti in range(len(env.tasks))]
+                # agent.restarts: tasks the last greedy pass failed also explore from their best trajectories' states
+                restarted = [r for ti, done in enumerate(learner.last_greedy_solved) if not done
+                             for _ in range(int(a.restarts)) if (r := _restart(env, learner, ti, cfg))]  # fmt: skip
             timers.seconds["inference"] = policy.inference_seconds - inference0
-            rollout_steps = sum(len(r.steps) for r in results)
+            rollout_steps = sum(len(r.steps) for r in results + restarted)
             explored = results if policy.epsilon > 0 else []
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
@@ -210,18 +221,24 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                         r = run_episode(env, policy, ti, gamma=float(a.gamma), keep_transitions=bool(a.store_greedy))
                         results.append(_store(env, learner, ti, cfg, r) if bool(a.store_greedy) else r)
                 policy.epsilon = eps
+            for ti, r in enumerate(results):
+                _archive(learner, ti, r)
+            learner.last_greedy_solved = [r.solved for r in results]
 
             with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
                 standing = [r.stands(engine) for r in results]
                 standing_explored = [r.stands(engine) for r in explored]
+                standing_restarted = [r.stands(engine) for r in restarted]
             s = summarize(results)
             s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
             row = _metrics_row(episode, s, len(env.tasks), learner, losses, timers, rollout_steps, n_recomputed,
                                policy.n_candidates_evaluated - n_evaluated0, time.perf_counter() - t_run)  # fmt: skip
-            records = _records(episode, results, standing, "greedy") + _records(
-                episode, explored, standing_explored, "explore"
-            )
+            records = (_records(episode, results, standing, "greedy")
+                       + _records(episode, explored, standing_explored, "explore")
+                       + _records(episode, restarted, standing_restarted, "restart"))  # fmt: skip
+            row["train/restarts"] = len(restarted)
+            row["train/restarts_solved"] = sum(r.solved for r in restarted)
             tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
@@ -246,13 +263,41 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     path = recording_path(run_dir / "recordings", task.name, 0, episode) if recorded else None
     r = run_episode(env, learner.policy, task_index, gamma=float(cfg.agent.gamma), record_to=path,
                     recording_id=f"{task.name}-ep{episode}", keep_transitions=True)  # fmt: skip
+    _archive(learner, task_index, r)
     return _store(env, learner, task_index, cfg, r)
 
 
-def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig, r: EpisodeResult) -> EpisodeResult:
-    """Store an episode's transitions in the replay buffer (and, with ``agent.hindsight``, its relabelled copy)."""
+def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
+    """Offer an episode to the archive of best trajectories (by discounted return)."""
+    placements = [placement_key(**s.commanded) for s in r.steps]  # type: ignore[arg-type]
+    learner.archive.add(task_index, trajectory_of([s.action for s in r.steps], placements, r.discounted_return,
+                                                  r.solved))  # fmt: skip
+
+
+def _restart(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult | None:
+    """One rollout that replays a prefix of an archived trajectory, then explores (``agent.restarts``).
+
+    Stores only the explored steps as on-policy data (the prefix is in the buffer already); with
+    ``agent.hindsight`` the whole episode is relabelled. ``None`` when the task has no prefix yet.
+    """
+    prefix: Trajectory | None = learner.archive.prefix(task_index)
+    if prefix is None:
+        return None
+    policy = PrefixPolicy(learner.policy, prefix, lambda td, a: placement_key(**commanded_block(td, a).as_dict()))
+    r = run_episode(env, policy, task_index, gamma=float(cfg.agent.gamma), keep_transitions=True)
+    _archive(learner, task_index, r)
+    return _store(env, learner, task_index, cfg, r, skip=policy.replayed)
+
+
+def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig, r: EpisodeResult,
+           skip: int = 0) -> EpisodeResult:  # fmt: skip
+    """Store an episode's transitions in the replay buffer (and, with ``agent.hindsight``, its relabelled copy).
+
+    ``skip``: the first steps are not stored as on-policy data (a restart's replayed prefix); the
+    relabelled copy is the whole episode.
+    """
     task = env.tasks[task_index]
-    learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=task.max_blocks)
+    learner.replay.add_episode(r.transitions[skip:], learner.target_version, max_blocks=task.max_blocks)
     if bool(cfg.agent.hindsight):
         # the failed episode, retold as the solution of the task it did solve (bbrl.hindsight)
         slot = learner.replay.n_tasks
@@ -375,6 +420,8 @@ def _save_checkpoint(run_dir: Path, episode: int, cfg: DictConfig, learner: Lear
             "target_version": learner.target_version,
             "grad_steps": learner.grad_steps,
             "hindsight_episodes": learner.hindsight_episodes,
+            "archive": learner.archive.state_dict(),
+            "last_greedy_solved": list(learner.last_greedy_solved),
             "metrics": tracker.metrics,
             "records": tracker.records,
             "elapsed_s": elapsed_s,
@@ -391,6 +438,9 @@ def restore_learner(ckpt: dict[str, Any], learner: Learner) -> None:
     learner.policy.rng.bit_generator.state = ckpt["rng"]["policy"]
     learner.target_version, learner.grad_steps = ckpt["target_version"], ckpt["grad_steps"]
     learner.hindsight_episodes = int(ckpt.get("hindsight_episodes", 0))
+    if "archive" in ckpt:  # checkpoints before agent.restarts have none (and ran without restarts)
+        learner.archive.load_state_dict(ckpt["archive"])
+        learner.last_greedy_solved = [bool(v) for v in ckpt["last_greedy_solved"]]
 
 
 def _restore(ckpt: dict[str, Any], learner: Learner, env: AssemblyEnv, tracker: RunTracker) -> int:
