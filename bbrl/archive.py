@@ -119,11 +119,12 @@ class EpisodeArchive:
 class PrefixPolicy:
     """Replays a trajectory's actions, then hands over to ``policy``.
 
-    ``policy`` is still called on every step (so each stored step carries its greedy choice and Q
-    values, and a replayed action that differs from the greedy one counts as exploratory for the
-    n-step windows); ``placement_of(td, action)`` gives the block a candidate places, to check the
-    replay. ``replayed`` counts the actions replayed so far (less than the prefix when a placement
-    did not match: then the policy takes over from that step).
+    A replayed step does not call ``policy`` (its Q values are not needed: the prefix is not stored as
+    on-policy data again, and a relabelled copy bootstraps one step): it writes the acting policy's
+    keys with ``greedy_action = -1`` (no greedy choice computed, so the step counts as exploratory) and
+    NaN action values. ``placement_of(td, action)`` gives the block a candidate places, to check the
+    replay. ``replayed`` counts the actions replayed so far (less than the prefix when a placement did
+    not match: then ``policy`` takes over from that step).
     """
 
     def __init__(self, policy: Callable[[TensorDictBase], TensorDictBase], prefix: Trajectory,
@@ -135,16 +136,18 @@ class PrefixPolicy:
         self._broken = False
 
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        td = self.policy(td)
         t = self.replayed
         if self._broken or t >= len(self.prefix.actions):
-            return td
+            return self.policy(td)
         action = self.prefix.actions[t]
         mask = td["action_mask"]
         if action >= len(mask) or not bool(mask[action]) or self.placement_of(td, action) != self.prefix.placements[t]:
-            self._broken = True  # the world did not repeat itself: explore from here
-            return td
+            self._broken = True  # the world did not repeat itself: the policy goes on from here
+            return self.policy(td)
         td.set("action", torch.tensor(action, dtype=torch.int64))
+        td.set("greedy_action", torch.tensor(-1, dtype=torch.int64))
+        td.set("action_value", torch.full(mask.shape, float("nan")))
+        td.set("chosen_action_value", torch.full((1,), float("nan")))
         self.replayed += 1
         return td
 

@@ -201,8 +201,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             with timers("rollout"):
                 results = [_collect(env, learner, ti, cfg, run_dir, episode) for ti in range(len(env.tasks))]
                 # agent.restarts: tasks the last greedy pass failed also explore from their best trajectories' states
-                restarted = [r for ti, done in enumerate(learner.last_greedy_solved) if not done
-                             for _ in range(int(a.restarts)) if (r := _restart(env, learner, ti, cfg))]  # fmt: skip
+                restarted, replayed = [], 0
+                for ti, done in enumerate(learner.last_greedy_solved):
+                    for _ in range(0 if done else int(a.restarts)):
+                        if (out := _restart(env, learner, ti, cfg)) is not None:
+                            restarted.append(out[0])
+                            replayed += out[1]
             timers.seconds["inference"] = policy.inference_seconds - inference0
             rollout_steps = sum(len(r.steps) for r in results + restarted)
             explored = results if policy.epsilon > 0 else []
@@ -239,6 +243,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                        + _records(episode, restarted, standing_restarted, "restart"))  # fmt: skip
             row["train/restarts"] = len(restarted)
             row["train/restarts_solved"] = sum(r.solved for r in restarted)
+            row["train/restart_replayed"] = replayed  # steps replayed from the archive (not stored on-policy)
             tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
@@ -274,11 +279,13 @@ def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
                                                   r.solved))  # fmt: skip
 
 
-def _restart(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult | None:
+def _restart(env: AssemblyEnv, learner: Learner, task_index: int,
+             cfg: DictConfig) -> tuple[EpisodeResult, int] | None:  # fmt: skip
     """One rollout that replays a prefix of an archived trajectory, then explores (``agent.restarts``).
 
     Stores only the explored steps as on-policy data (the prefix is in the buffer already); with
-    ``agent.hindsight`` the whole episode is relabelled. ``None`` when the task has no prefix yet.
+    ``agent.hindsight`` the whole episode is relabelled. Returns the episode and how many steps were
+    replayed; ``None`` when the task has no prefix yet.
     """
     prefix: Trajectory | None = learner.archive.prefix(task_index)
     if prefix is None:
@@ -286,7 +293,7 @@ def _restart(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     policy = PrefixPolicy(learner.policy, prefix, lambda td, a: placement_key(**commanded_block(td, a).as_dict()))
     r = run_episode(env, policy, task_index, gamma=float(cfg.agent.gamma), keep_transitions=True)
     _archive(learner, task_index, r)
-    return _store(env, learner, task_index, cfg, r, skip=policy.replayed)
+    return _store(env, learner, task_index, cfg, r, skip=policy.replayed), policy.replayed
 
 
 def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig, r: EpisodeResult,

@@ -136,3 +136,31 @@ def test_the_greedy_pass_is_stored_only_with_store_greedy(tmp_path, store_greedy
     # the greedy pass of an episode runs after its update: its transitions are counted in that episode's size
     expected = [x + (g if store_greedy else 0) for x, g in zip(blocks["explore"], blocks["greedy"], strict=True)]
     assert sizes == expected
+
+
+def test_restarted_rollouts_store_only_their_explored_steps_and_resume_exactly(tmp_path):
+    # a task the last greedy pass failed gets agent.restarts rollouts from archived prefixes; the buffer holds
+    # the explore rows' blocks plus each restart's blocks less the steps it replayed (hindsight off)
+    over = ("agent.epsilon_start=0.5", "agent.epsilon_end=0.5", "agent.hindsight=false", "agent.restarts=2",
+            "buffer.capacity=400", "logger.record=none")  # fmt: skip
+    full = tmp_path / "full"
+    train(smoke_cfg(*over), full)
+    with open(full / "records.csv") as f:
+        records = list(csv.DictReader(f))
+    with open(full / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    first_pass = [r for r in records if r["episode"] == "1" and r["kind"] == "greedy"]
+    failed_first = {r["task"] for r in first_pass if r["solved"] == "False"}
+    restarts = [r for r in records if r["kind"] == "restart"]
+    assert failed_first and {r["task"] for r in restarts} == failed_first  # t13 fails the smoke's first pass
+    assert all(r["episode"] == "2" for r in restarts) and len(restarts) == 2 * len(failed_first)
+    assert [int(r["train/restarts"]) for r in rows] == [0, len(restarts)]
+    replayed = int(rows[1]["train/restart_replayed"])
+    assert 2 <= replayed < sum(int(r["n_blocks"]) for r in restarts)
+    explore = sum(int(r["n_blocks"]) for r in records if r["kind"] == "explore")
+    assert int(rows[1]["buffer/size"]) == explore + sum(int(r["n_blocks"]) for r in restarts) - replayed
+    # the archive and the last greedy pass travel in the checkpoint: a resumed run restarts the same way
+    stopped = tmp_path / "stopped"
+    train(smoke_cfg(*over, "stop_after_episode=1"), stopped)
+    train(smoke_cfg(*over, f"resume={stopped}"), tmp_path / "ignored")
+    assert learning_columns(stopped) == learning_columns(full)
