@@ -200,8 +200,8 @@ def tables(seeds: dict[str, Run], ablations: dict[str, Run]) -> str:
     tasks = next(iter(seeds.values())).tasks
     lines += [
         "",
-        "First training episode in which any rollout (greedy or exploring) solved each task (– never; in brackets: "
-        "with a structure that stands in the engine):",
+        "First training episode in which any rollout (greedy, exploring or restarted) solved each task (– never; "
+        "in brackets: with a structure that stands in the engine):",
         "",
         "| task | " + " | ".join(f"seed {s}" for s in seeds) + " |",
         "|---|" + "---|" * len(seeds),

@@ -10,7 +10,10 @@ Every setting comes from the config (``conf/agent/sf_dqn.yaml`` holds the values
 the README's learning section tabulates them): per episode one rollout on every task with
 ε-greedy exploration decaying from ``epsilon_start`` to ``epsilon_end``; with
 ``agent.hindsight`` every failed rollout is stored a second time, relabelled as the solution
-of the targets it reached (:mod:`bbrl.hindsight`); then ``n_policy_iter`` target-network
+of the targets it reached (:mod:`bbrl.hindsight`); with ``agent.restarts`` = k, every task the
+last greedy pass failed also gets k rollouts that replay a prefix of one of its best trajectories
+so far and explore from there (:mod:`bbrl.archive`; only the explored steps are stored as
+on-policy data); then ``n_policy_iter`` target-network
 updates with ``n_optim_iter`` Adam steps on batches of ``B`` each (drawn from a working set
 of ``working_set`` transitions per update, uniformly or, with ``buffer=prioritized``, by their
 last error in Q units: :class:`bbrl.replay.TransitionReplay`), n-step targets cut at the

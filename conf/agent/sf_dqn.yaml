@@ -19,7 +19,7 @@ epsilon_start: 0.5          # epsilon-greedy data collection (0: greedy rollouts
 epsilon_end: 0.05
 epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes from greedy episodes
 store_greedy: false         # true: also store the greedy pass's transitions (and their hindsight copies); not in the paper
-restarts: 0                 # > 0: this many extra rollouts per episode for each task the last greedy pass failed, restarted from a prefix of one of its best trajectories so far (bbrl/archive.py); not in the paper
+restarts: 0                 # > 0: this many extra rollouts per episode for each task the last greedy pass failed, restarted from a prefix of one of its best trajectories so far (bbrl/archive.py; with 2, use buffer.capacity=24000); not in the paper; README
 restart_keep: 4             # best distinct trajectories kept per task for the restarts
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
 return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
