@@ -167,5 +167,5 @@ engine:
 seed: 0
 device: cpu
 torch_threads: 1
-resume: null
+resume: /tmp/runs/ws1024_s0
 stop_after_episode: null
