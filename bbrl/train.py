@@ -111,7 +111,7 @@ class Learner:
     optimizer: torch.optim.Optimizer
     replay: TransitionReplay
     policy: SuccessorFeaturePolicy
-    archive: EpisodeArchive  # per task, its best trajectories so far (the restarts' prefixes: agent.restarts)
+    archive: EpisodeArchive  # per task, its best trajectories (the restarts' prefixes; filled only with agent.restarts)
     #: per task, whether the last greedy pass solved it (a task it did not gets agent.restarts restarted rollouts)
     last_greedy_solved: list[bool] = field(default_factory=list)
     target_version: int = 0  # how many times θ̄ ← θ ran (the A' cache is valid for one version)
@@ -228,8 +228,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                         r = run_episode(env, policy, ti, gamma=float(a.gamma), keep_transitions=bool(a.store_greedy))
                         results.append(_store(env, learner, ti, cfg, r) if bool(a.store_greedy) else r)
                 policy.epsilon = eps
-            for ti, r in enumerate(results):
-                _archive(learner, ti, r)
+            if int(a.restarts) > 0 and explored:  # a separate greedy pass: its episodes are restart points too
+                for ti, r in enumerate(results):
+                    _archive(learner, ti, r)
             learner.last_greedy_solved = [r.solved for r in results]
 
             with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
@@ -271,7 +272,8 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     path = recording_path(run_dir / "recordings", task.name, 0, episode) if recorded else None
     r = run_episode(env, learner.policy, task_index, gamma=float(cfg.agent.gamma), record_to=path,
                     recording_id=f"{task.name}-ep{episode}", keep_transitions=True)  # fmt: skip
-    _archive(learner, task_index, r)
+    if int(cfg.agent.restarts) > 0:
+        _archive(learner, task_index, r)
     return _store(env, learner, task_index, cfg, r)
 
 
