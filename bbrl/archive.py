@@ -12,7 +12,7 @@ each replayed action must place the block the archived one placed; a mismatch en
 there). Only the explored part of a restarted rollout is stored as on-policy data; the replayed
 prefix is already in the replay buffer from the rollout that found it. Nothing here reads the
 planners or the stored solutions: every trajectory in the archive was built by the learner's own
-rollouts (exploring or greedy).
+rollouts (exploring, restarted or greedy).
 
 The archive is bookkeeping (no env); :class:`PrefixPolicy` wraps the acting policy for one restarted
 rollout, and the training loop (:mod:`bbrl.train`) runs the episodes.
