@@ -327,10 +327,10 @@ def bench_policy(repeats: int) -> None:
     from torchrl.objectives import HardUpdate
 
     from bbrl.loss import SuccessorFeatureLoss
-    from bbrl.nets import SuccessorFeatures
+    from bbrl.nets import SuccessorFeatures, stack_inputs
 
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'widths':>16s} {'precision':>10s} {'ms/candidate':>13s} {'ms/Adam step (B=32)':>20s}")
+    print(f"{'widths':>16s} {'precision':>10s} {'ms/candidate':>13s} {'module path':>12s} {'ms/Adam step (B=32)':>20s}")
     g = torch.Generator().manual_seed(0)
     for widths in [(8, 16, 32, 64), (8, 16, 32), (16, 32, 64)]:
         for bf16 in (True, False):
@@ -338,9 +338,19 @@ def bench_policy(repeats: int) -> None:
             x = torch.rand(128, 64, 64, generator=g)
             a = torch.rand(128, 64, 64, generator=g) > 0.9
             t = torch.rand(128, 2, 64, 64, generator=g)
-            with torch.no_grad():
+            with torch.no_grad():  # no autograd: bf16 runs the fused path (bbrl.nets.fused_unet)
                 net(x, a, t)
                 inf = _median_time(lambda net=net, x=x, a=a, t=t: net(x, a, t), repeats) / 128
+
+                # the module path (one kernel per layer and per activation), for the fused path's ratio
+                def layers(net=net, x=x, a=a, t=t, bf16=bf16):
+                    inp = stack_inputs(x, a, t)
+                    if bf16:
+                        inp = inp.contiguous(memory_format=torch.channels_last)
+                    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                        return net.unet(inp).float() + net.phi(a, None, t)
+
+                module = _median_time(layers, repeats) / 128
             loss = SuccessorFeatureLoss(net)
             HardUpdate(loss, value_network_update_interval=1)  # as in training (never stepped: timing only)
             opt = torch.optim.Adam(loss.parameters(), 5e-4)
@@ -357,7 +367,8 @@ def bench_policy(repeats: int) -> None:
             step()
             tr = _median_time(step, repeats)
             name = "bf16+CL" if bf16 else "fp32"
-            print(f"{'-'.join(map(str, widths)):>16s} {name:>10s} {inf * 1e3:13.3f} {tr * 1e3:20.1f}")
+            print(f"{'-'.join(map(str, widths)):>16s} {name:>10s} {inf * 1e3:13.3f} {module * 1e3:12.3f} "
+                  f"{tr * 1e3:20.1f}")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,6 +16,12 @@ from ``conf/agent/sf_dqn.yaml``; the README compares the sizes tried): per level
 two 3×3 convolutions with ReLU; 2×2 max-pooling between levels; 2×2 transposed
 convolutions back up with skip connections (concatenation); a final 1×1 convolution.
 Any number of levels ≥ 2 (``len(widths)``); ``d`` must be divisible by ``2^(levels-1)``.
+
+Inference on CPU in bf16 (no autograd: rollouts, the greedy pass, the target argmax and the loss's
+``Ψ(S', A')``) runs the same layers through oneDNN's fused convolution + ReLU
+(:func:`fused_unet`) instead of one kernel per layer and one per activation: the outputs are the
+same numbers (each convolution is the same oneDNN bf16 kernel; the ReLU is applied to its output
+inside it), about 1.5–2× faster per candidate on one core (``python -m bbrl.bench policy``).
 """
 
 from __future__ import annotations
@@ -86,6 +92,53 @@ class UNet(nn.Module):
         return self.head(x)
 
 
+_P1 = [1, 1]
+
+
+def _fusable() -> bool:
+    """Whether this torch build has oneDNN's fused convolution ops (the x86 CPU wheels do)."""
+    ops = torch.ops.mkldnn
+    return (torch.backends.mkldnn.is_available() and hasattr(ops, "_convolution_pointwise")
+            and hasattr(ops, "_convolution_transpose_pointwise"))  # fmt: skip
+
+
+FUSABLE = _fusable()
+
+
+def fused_unet(unet: UNet, x: torch.Tensor) -> torch.Tensor:
+    """``unet(x)`` in bf16 without autograd, each 3×3 convolution fused with its ReLU (oneDNN).
+
+    ``x`` ``(N, 4, d, d)``; returns bf16 ``(N, out_channels, d, d)``, the same values as
+    ``unet(x)`` under bf16 autocast. Reads the module's current weights (also those a
+    ``TensorDictParams.to_module`` swapped in), so it is valid for the online and the target network.
+    """
+    bf, cl = torch.bfloat16, torch.channels_last
+    conv = torch.ops.mkldnn._convolution_pointwise
+    conv_t = torch.ops.mkldnn._convolution_transpose_pointwise
+
+    def w(m: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
+        return m.weight.detach().to(bf).contiguous(memory_format=cl), m.bias.detach().to(bf)
+
+    def double(block: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+        for c in (block[0], block[2]):
+            x = conv(x, *w(c), _P1, _P1, _P1, 1, "relu", [None], "")
+        return x
+
+    if x.shape[-1] % unet.factor or x.shape[-2] % unet.factor:
+        raise ValueError(f"image size {tuple(x.shape[-2:])} must be divisible by {unet.factor}")
+    x = x.to(bf).contiguous(memory_format=cl)
+    skips = []
+    for i, block in enumerate(unet.down):
+        if i:
+            x = nn.functional.max_pool2d(x, 2)
+        x = double(block, x)
+        skips.append(x)
+    for up, merge, skip in zip(unet.up, unet.merge, reversed(skips[:-1]), strict=True):
+        y = conv_t(x, *w(up), [0, 0], [0, 0], [2, 2], [1, 1], 1, "none", [None], "")
+        x = double(merge, torch.cat([y, skip], 1))
+    return conv(x, *w(unet.head), [0, 0], _P1, _P1, 1, "none", [None], "")
+
+
 def stack_inputs(state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) -> torch.Tensor:
     """Network input ``(N, 4, d, d)`` from ψ(S) ``(N, d, d)``, φ(A) ``(N, d, d)`` and ξ(T) ``(N, 2, d, d)``."""
     return torch.cat([state.unsqueeze(1).float(), action.unsqueeze(1).float(), task.float()], 1)
@@ -147,10 +200,13 @@ class SuccessorFeatures(nn.Module):
         """
         x = stack_inputs(state, action, task)
         device_type = x.device.type
-        if self.bf16:
-            x = x.contiguous(memory_format=torch.channels_last)
-        with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
-            out = self.unet(x)
+        if self.bf16 and FUSABLE and device_type == "cpu" and not torch.is_grad_enabled():
+            out = fused_unet(self.unet, x)
+        else:
+            if self.bf16:
+                x = x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
+                out = self.unet(x)
         out = out.float()
         if ends is not None:
             out = out * (~ends.reshape(-1, 1, 1, 1)).float()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from bbrl import features
+from bbrl import features, nets
 from bbrl import geometry as geo
 from bbrl.features import FeatureSpec, rasterize, task_image
 from bbrl.nets import SuccessorFeatures
@@ -82,3 +82,50 @@ def test_an_untrained_residual_net_is_the_features_phi_with_the_reach_at_the_tar
     assert int((spread[0, 1] > 0).sum()) == int(action.sum())  # the default: over the whole block
     with pytest.raises(ValueError, match="reach_at must be one of"):
         SuccessorFeatures((4, 8), reach_at="pixels")
+
+
+def _random_net(widths=(8, 16, 32, 64)):
+    torch.manual_seed(3)
+    net = SuccessorFeatures(widths, bf16=True, residual=True)
+    for p in net.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    g = torch.Generator().manual_seed(4)
+    state = torch.randint(0, 3, (5, 64, 64), generator=g).float()
+    action = torch.rand(5, 64, 64, generator=g) > 0.9
+    task = torch.rand(5, 2, 64, 64, generator=g)
+    return net, (state, action, task)
+
+
+@pytest.mark.skipif(not nets.FUSABLE, reason="this torch build has no oneDNN fused convolutions")
+def test_fused_inference_is_the_layers_own_arithmetic():
+    """Without autograd the bf16 net runs oneDNN's fused conv + ReLU: the same values as the layers under
+    bf16 autocast (bit for bit here), and within bf16 rounding of the plain fp32 layers."""
+    net, (state, action, task) = _random_net()
+    with torch.no_grad():
+        fused = net(state, action, task)
+    autocast = net(state, action, task)  # autograd on: the module path
+    x = nets.stack_inputs(state, action, task)
+    with torch.no_grad():
+        exact = net.unet.float()(x) + net.phi(action, None, task)
+    assert torch.equal(fused, autocast.detach())
+    scale = float(exact.abs().max())
+    assert scale > 1.0  # the random weights give the future a real magnitude
+    assert float((fused - exact).abs().max()) < 0.05 * scale
+
+
+@pytest.mark.skipif(not nets.FUSABLE, reason="this torch build has no oneDNN fused convolutions")
+def test_fused_inference_reads_the_parameters_swapped_in_for_the_target_network():
+    from tensordict import TensorDict
+
+    net, (state, action, task) = _random_net((4, 8))
+    other = TensorDict.from_module(net).clone()
+    for p in other.values(True, True):
+        p.mul_(-0.5)
+    with torch.no_grad():
+        before = net(state, action, task)
+        with other.to_module(net):
+            swapped = net(state, action, task)
+        with other.to_module(net), torch.enable_grad():
+            swapped_module_path = net(state, action, task).detach()
+    assert torch.equal(swapped, swapped_module_path)
+    assert not torch.allclose(swapped, before)
