@@ -199,23 +199,31 @@ class SuccessorFeatures(nn.Module):
         ``(N,)`` how many targets each action newly reaches (0 when not given).
         """
         x = stack_inputs(state, action, task)
-        device_type = x.device.type
-        if self.bf16 and FUSABLE and device_type == "cpu" and not torch.is_grad_enabled():
-            out = fused_unet(self.unet, x)
+        if ends is not None and not torch.is_grad_enabled():
+            # no autograd: the U-Net runs only on the actions with a future (the others' is exactly 0)
+            live = ~ends.reshape(-1).bool()
+            out = x.new_zeros((len(x), len(CHANNELS), *x.shape[-2:]))
+            if bool(live.any()):
+                out[live] = self._future(x[live])
         else:
-            if self.bf16:
-                x = x.contiguous(memory_format=torch.channels_last)
-            with torch.autocast(device_type, dtype=torch.bfloat16, enabled=self.bf16):
-                out = self.unet(x)
-        out = out.float()
-        if ends is not None:
-            out = out * (~ends.reshape(-1, 1, 1, 1)).float()
+            out = self._future(x)
+            if ends is not None:
+                out = out * (~ends.reshape(-1, 1, 1, 1)).float()
         if self.reach_support is not None:
             near = (task[:, 1] >= self.reach_support).float().unsqueeze(1)
             out = torch.cat([out[:, :1], out[:, 1:] * near], 1)
         if not self.residual:
             return out
         return out + self.phi(action, reach, task)
+
+    def _future(self, x: torch.Tensor) -> torch.Tensor:
+        """The U-Net output (float32) for stacked inputs ``x`` ``(N, 4, d, d)``; fused without autograd (bf16, CPU)."""
+        if self.bf16 and FUSABLE and x.device.type == "cpu" and not torch.is_grad_enabled():
+            return fused_unet(self.unet, x).float()
+        if self.bf16:
+            x = x.contiguous(memory_format=torch.channels_last)
+        with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            return self.unet(x).float()
 
     def phi(self, action: torch.Tensor, reach: torch.Tensor | None, task: torch.Tensor) -> torch.Tensor:
         """φ(S, A) ``(N, 2, d, d)`` of the features this network was built for (``reach_at``; ``task`` is ξ(T))."""

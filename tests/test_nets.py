@@ -129,3 +129,19 @@ def test_fused_inference_reads_the_parameters_swapped_in_for_the_target_network(
             swapped_module_path = net(state, action, task).detach()
     assert torch.equal(swapped, swapped_module_path)
     assert not torch.allclose(swapped, before)
+
+
+def test_an_action_that_ends_the_episode_has_no_future_with_or_without_autograd():
+    """Ψ of an ending action is exactly φ(S, A); without autograd its U-Net call is skipped, the others unchanged."""
+    net, (state, action, task) = _random_net((4, 8))
+    ends = torch.tensor([True, False, True, False, False])
+    reach = torch.tensor([1.0, 0.0, 0.0, 1.0, 0.0])
+    with torch.no_grad():
+        fast = net(state, action, task, ends, reach)
+        alone = torch.cat([net(state[i : i + 1], action[i : i + 1], task[i : i + 1]) for i in (1, 3, 4)])
+    graph = net(state, action, task, ends, reach).detach()
+    phi = net.phi(action, reach, task)
+    assert torch.equal(fast[ends], phi[ends])
+    assert torch.allclose(graph, fast, atol=1e-6)
+    assert torch.allclose(fast[~ends] - phi[~ends], alone - net.phi(action[~ends], None, task[~ends]), atol=1e-6)
+    assert float((fast[~ends] - phi[~ends]).abs().max()) > 0.1  # the live actions do have a future
