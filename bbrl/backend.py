@@ -130,8 +130,11 @@ class SimBackend(Backend):
     one; the engine judges a collapse (a placed block moved more than ``engine.move_tol`` or
     turned more than ``engine.turn_tol_deg``, or the engine failed), never a re-run of RBE.
     An exact backend places the commanded block as it is and skips the engine unless
-    ``settle_exact`` (the feasible set already guarantees the structure stands, under the
-    robust contact model; ``settle_exact=true`` makes the engine check it anyway).
+    ``settle_exact``: the feasible set's robust RBE then stands in for the engine. It does not
+    guarantee that the structure stands — some structures it accepts fall in the engine (a
+    learned policy finds them: the README's *Reproduction* counts them, ``stands`` in
+    ``records.csv``); ``settle_exact=true`` makes the engine judge every placement, and a fall
+    ends the episode as a collapse.
     """
 
     def __init__(

@@ -9,5 +9,5 @@ backend:
   bias_xz: [0.0, 0.0]
   seed: ${seed}
   engine: ${engine}        # noisy placements settle in the rigid-body engine (conf/engine/)
-  settle_exact: false      # true: exact placements go through the engine too (slower; they stand)
+  settle_exact: false      # true: exact placements go through the engine too (slower; a fall is a collapse)
 k_max: 160             # candidate slots; a state with more feasible placements raises, never truncates
