@@ -8,8 +8,8 @@ lr_end: 5.0e-5              # learning rate of the last episode, linear from lr 
 batch_size: 32              # B
 episodes: 50                # M
 n_policy_iter: 2            # target-network updates per episode
-n_optim_iter: 100           # Adam steps per policy iteration
-working_set: 256            # per policy iteration: minibatches from this many uniformly drawn transitions, A' computed once (0: per batch)
+n_optim_iter: 75            # Adam steps per policy iteration (75 x B = 2400 draws from a working set of 768: ~3 per transition)
+working_set: 768            # per policy iteration: minibatches from this many uniformly drawn transitions, A' computed once (0: per batch); 256 before session h (README)
 target_eval: online         # Psi(S', A') by the online network (Algorithm 1) or "target" (DQN)
 reach_count_weight: 0.0     # + weight * (error of the discounted number of targets reached)^2 (not in the paper; bbrl/loss.py)
 q_loss_weight: 0.0          # + weight * <Psi - Y, w>^2 (not in the paper). 0: with B = 8 the term made the reach channel a uniform Q offset (README)

@@ -28,6 +28,8 @@ env:
     mu: 0.8
     side_mu: 0.0
     tol: 0.001
+    penetration: null
+    clearance: null
     angle_tol_deg: 1.0
     inset: 0.0
     min_margin: 0.02
@@ -51,6 +53,7 @@ features:
   target_radius_px: 1
   target_channel: field
   reach_bonus: 8.0
+  reach_at: block
 agent:
   widths:
   - 8
@@ -65,8 +68,8 @@ agent:
   batch_size: 32
   episodes: 50
   n_policy_iter: 2
-  n_optim_iter: 100
-  working_set: 256
+  n_optim_iter: 75
+  working_set: 768
   target_eval: online
   q_loss_weight: 0.0
   reach_count_weight: 0.0
@@ -77,6 +80,8 @@ agent:
   epsilon_decay_episodes: 25
   hindsight: true
   store_greedy: false
+  restarts: 0
+  restart_keep: 4
   return_bound: false
   bf16: true
   grad_clip: 10.0
