@@ -21,7 +21,7 @@ Inference on CPU in bf16 (no autograd: rollouts, the greedy pass, the target arg
 ``Ψ(S', A')``) runs the same layers through oneDNN's fused convolution + ReLU
 (:func:`fused_unet`) instead of one kernel per layer and one per activation: the outputs are the
 same numbers (each convolution is the same oneDNN bf16 kernel; the ReLU is applied to its output
-inside it), about 1.5–2× faster per candidate on one core (``python -m bbrl.bench policy``).
+inside it), 1.25–1.8× faster on one core (measured: ``python -m bbrl.bench policy``; README).
 """
 
 from __future__ import annotations
