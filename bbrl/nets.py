@@ -78,9 +78,13 @@ class UNet(nn.Module):
     def factor(self) -> int:
         return 2 ** (len(self.widths) - 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def check_size(self, x: torch.Tensor) -> None:
+        """Refuse an input whose image size the poolings cannot halve down to the last level."""
         if x.shape[-1] % self.factor or x.shape[-2] % self.factor:
             raise ValueError(f"image size {tuple(x.shape[-2:])} must be divisible by {self.factor}")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.check_size(x)
         skips = []
         for i, block in enumerate(self.down):
             if i:
@@ -124,8 +128,7 @@ def fused_unet(unet: UNet, x: torch.Tensor) -> torch.Tensor:
             x = conv(x, *w(c), _P1, _P1, _P1, 1, "relu", [None], "")
         return x
 
-    if x.shape[-1] % unet.factor or x.shape[-2] % unet.factor:
-        raise ValueError(f"image size {tuple(x.shape[-2:])} must be divisible by {unet.factor}")
+    unet.check_size(x)
     x = x.to(bf).contiguous(memory_format=cl)
     skips = []
     for i, block in enumerate(unet.down):

@@ -96,14 +96,20 @@ def _random_net(widths=(8, 16, 32, 64)):
     return net, (state, action, task)
 
 
-@pytest.mark.skipif(not nets.FUSABLE, reason="this torch build has no oneDNN fused convolutions")
-def test_fused_inference_is_the_layers_own_arithmetic():
-    """Without autograd the bf16 net runs oneDNN's fused conv + ReLU: the same values as the layers under
-    bf16 autocast (bit for bit here), and within bf16 rounding of the plain fp32 layers."""
+def test_fused_inference_is_the_layers_own_arithmetic(monkeypatch):
+    """Without autograd the bf16 net runs oneDNN's fused conv + ReLU (where the build has it: the pinned x86
+    wheel does): the same values as the layers under bf16 autocast (bit for bit here), and within bf16
+    rounding of the plain fp32 layers."""
     net, (state, action, task) = _random_net()
+    calls = []
+    fused_unet = nets.fused_unet
+    monkeypatch.setattr(nets, "fused_unet", lambda unet, x: calls.append(len(x)) or fused_unet(unet, x))
     with torch.no_grad():
         fused = net(state, action, task)
+    assert calls == ([5] if nets.FUSABLE else [])  # the no-autograd path is the fused one wherever it can be
+    calls.clear()
     autocast = net(state, action, task)  # autograd on: the module path
+    assert calls == []
     x = nets.stack_inputs(state, action, task)
     with torch.no_grad():
         exact = net.unet.float()(x) + net.phi(action, None, task)
@@ -113,7 +119,6 @@ def test_fused_inference_is_the_layers_own_arithmetic():
     assert float((fused - exact).abs().max()) < 0.05 * scale
 
 
-@pytest.mark.skipif(not nets.FUSABLE, reason="this torch build has no oneDNN fused convolutions")
 def test_fused_inference_reads_the_parameters_swapped_in_for_the_target_network():
     from tensordict import TensorDict
 
