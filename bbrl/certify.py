@@ -122,6 +122,10 @@ CRITERIA: tuple[tuple[str, dict[str, float]], ...] = (
     ("side_mu=0", {"side_mu": 0.0}),
     ("min_margin=0.02+side_mu=0", {"min_margin": 0.02, "side_mu": 0.0}),
     ("min_margin=0.05+side_mu=0", {"min_margin": 0.05, "side_mu": 0.0}),
+    *(
+        (f"min_margin=0.02+side_mu=0+side_normal_z={z:g}", {"min_margin": 0.02, "side_mu": 0.0, "side_normal_z": z})
+        for z in (0.3, 0.55, 0.9)
+    ),
 )
 
 

@@ -43,6 +43,7 @@ class PhysicsConfig:
     name: str = MISSING
     mu: float = MISSING
     side_mu: float = MISSING
+    side_normal_z: float = MISSING
     tol: float = MISSING
     penetration: float | None = MISSING  # null: tol
     clearance: float | None = MISSING  # null: tol
@@ -239,9 +240,9 @@ def tasks_from(cfg: DictConfig | TasksConfig) -> list[Task]:
 
 def contact_from(cfg: DictConfig | PhysicsConfig) -> ContactModel:
     """The :class:`~bbrl.stability.ContactModel` of an ``env.physics`` config."""
-    return ContactModel(mu=cfg.mu, side_mu=cfg.side_mu, tol=cfg.tol, angle_tol_deg=cfg.angle_tol_deg,
-                        inset=cfg.inset, min_margin=cfg.min_margin, penetration=cfg.penetration,
-                        clearance=cfg.clearance)  # fmt: skip
+    return ContactModel(mu=cfg.mu, side_mu=cfg.side_mu, side_normal_z=cfg.side_normal_z, tol=cfg.tol,
+                        angle_tol_deg=cfg.angle_tol_deg, inset=cfg.inset, min_margin=cfg.min_margin,
+                        penetration=cfg.penetration, clearance=cfg.clearance)  # fmt: skip
 
 
 def physics_from(cfg: DictConfig | PhysicsConfig) -> Physics:

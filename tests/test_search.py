@@ -86,14 +86,27 @@ def test_beam_planner_solves_hard_tasks_with_plans_that_stand_in_the_engine_at_e
     assert stands(r.blocks, DEFAULT_SETTINGS) == (True, -1)
 
 
-def test_without_the_engine_check_a_t13_plan_that_falls_can_win():
-    # the 4-block keystone wedged between two parallel 60-degree faces: RBE (margin 0.33) says stable, the
-    # engine lets it slide down; the engine check rejects it
+def test_without_the_engine_check_a_t13_plan_that_falls_can_win_under_friction_on_slanted_faces():
+    # with friction on every face but the vertical ones (side_normal_z 0.05, the rule before the physics gap was
+    # measured), RBE calls a keystone held only by friction on two parallel 60-degree faces stable; the engine lets
+    # it slide down, and the engine check rejects it
+    from dataclasses import replace
+
     task = task_by_name("t13_keystone")
-    plain = beam_search(task, ROBUST, width=128)
-    checked = beam_search(task, ROBUST, width=128, engine=EngineCheck(DEFAULT_SETTINGS))
+    slanted = replace(ROBUST, contact=ROBUST.contact.replace(side_normal_z=0.05))
+    plain = beam_search(task, slanted, width=128)
+    checked = beam_search(task, slanted, width=128, engine=EngineCheck(DEFAULT_SETTINGS))
     assert plain.stands is None and checked.stands is True
     assert not stands(plain.blocks, DEFAULT_SETTINGS)[0] and stands(checked.blocks, DEFAULT_SETTINGS)[0]
+
+
+def test_with_friction_only_on_flat_faces_the_plain_t13_plan_stands_in_the_engine():
+    # the default (side_normal_z 0.55): the keystone must be a wedge that normal forces alone hold, and the plan that
+    # RBE alone picks stands in an independent engine
+    task = task_by_name("t13_keystone")
+    plain = beam_search(task, ROBUST, width=128)
+    assert plain.solved and plain.stands is None
+    assert stands(plain.blocks, DEFAULT_SETTINGS) == (True, -1)
 
 
 def test_a_deep_reach_covers_the_points_around_the_target_and_a_shallow_one_may_not():

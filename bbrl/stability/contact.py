@@ -5,13 +5,19 @@ the public :func:`~bbrl.stability.check`, the robot's safety checks) takes one
 :class:`ContactModel`, built once from the ``env.physics`` config (``conf/physics/*.yaml``):
 
 * ``mu``: Coulomb friction coefficient of every contact.
-* ``side_mu``: the friction coefficient of contacts between *vertical* faces (normal within
-  ``SIDE_NORMAL_Z`` of horizontal). RBE lets two blocks placed side by side press on each other
+* ``side_mu``: the friction coefficient of *side* contacts: those whose unit normal has a vertical
+  component below ``side_normal_z`` in magnitude (0.05: faces within 3° of vertical). RBE lets
+  two blocks placed side by side press on each other
   with any normal force, so friction on a vertical face can carry a block that nothing squeezes
   (a keystone between parallel walls, a block hanging on its neighbour's side); blocks placed
   side by side have no such squeeze, and every rigid-body engine drops them (RBE's known
   pre-compression limitation). ``side_mu = 0`` keeps normal forces there (a block may still
   lean on its neighbour) but no friction. The paper's RBE: ``side_mu = mu``.
+* ``side_normal_z``: which contacts are side contacts (above). The same limitation holds on a
+  steep slanted face: a block tipping off its support can *open* its contact with the slanted
+  face it leans on, so friction there never arises (the README's *The physics gap*). 0.55 makes
+  every face steeper than 57° a side contact — in this block set (faces at multiples of 60° and
+  90°) every face that is not horizontal.
 * ``tol``: contact distance (block units): faces this close (and within ``angle_tol_deg``) touch.
 * ``penetration``: how far a block may overlap another block and still be valid (block units);
   ``None``: ``tol``. Read it as :attr:`ContactModel.max_penetration`.
@@ -49,10 +55,6 @@ import numpy as np
 
 from bbrl.geometry import EXACT_TOL, Array
 
-#: A contact whose unit normal has a vertical component below this (within about 3° of horizontal)
-#: is between vertical faces: it gets ``side_mu``.
-SIDE_NORMAL_Z = 0.05
-
 #: Fields that may be None: they then take the value of ``tol``.
 _FOLLOW_TOL = ("penetration", "clearance")
 
@@ -63,6 +65,7 @@ class ContactModel:
 
     mu: float = 0.8
     side_mu: float | None = None  # None: the same as mu (the paper's RBE)
+    side_normal_z: float = 0.05  # |normal_z| below this: a side contact (side_mu); 0.05: within 3° of vertical
     tol: float = EXACT_TOL
     angle_tol_deg: float = 0.1
     inset: float = 0.0
@@ -83,6 +86,9 @@ class ContactModel:
             object.__setattr__(self, f.name, float(value))
             if value < 0:
                 raise ValueError(f"ContactModel.{f.name} must be nonnegative, got {value!r}")
+        if self.side_normal_z > 1:
+            raise ValueError(f"ContactModel.side_normal_z must lie in [0, 1] (a unit normal's vertical component), "
+                             f"got {self.side_normal_z!r}")  # fmt: skip
         if self.density <= 0:
             raise ValueError(f"ContactModel.density must be positive, got {self.density!r}")
 
@@ -102,10 +108,10 @@ class ContactModel:
         return self.inset > 0 or self.min_margin > 0 or self.side_mu < self.mu
 
     def friction(self, normals: Array) -> Array:
-        """Friction coefficient of each contact from its unit normal ``(m, 2)``: ``side_mu`` on vertical faces."""
+        """Friction coefficient of each contact from its unit normal ``(m, 2)``: ``side_mu`` on side contacts."""
         if self.side_mu == self.mu:  # the paper's RBE: one coefficient everywhere
             return np.full(len(normals), self.mu)
-        side = np.abs(np.asarray(normals)[:, 1]) < SIDE_NORMAL_Z
+        side = np.abs(np.asarray(normals)[:, 1]) < self.side_normal_z
         return np.where(side, self.side_mu, self.mu)
 
     def replace(self, **changes: float | None) -> ContactModel:

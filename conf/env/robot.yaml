@@ -40,6 +40,7 @@ backend:
       _target_: bbrl.stability.ContactModel
       mu: ${env.physics.mu}
       side_mu: ${env.physics.side_mu}
+      side_normal_z: ${env.physics.side_normal_z}
       tol: ${env.physics.tol}
       penetration: ${env.physics.penetration}
       clearance: ${env.physics.clearance}   # the workspace limits' tolerance

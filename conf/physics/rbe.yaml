@@ -4,6 +4,7 @@
 name: rbe
 mu: 0.8
 side_mu: 0.8        # as mu: the paper's RBE
+side_normal_z: 0.05  # which contacts get side_mu (no effect while side_mu = mu)
 tol: 1.0e-3          # as physics=robust: tolerances are not what the ablation changes
 penetration: null    # overlap allowed with a placed block (null: tol)
 clearance: null      # separation kept from obstacles, reach past the space bounds (null: tol)

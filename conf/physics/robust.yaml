@@ -4,7 +4,8 @@
 # "Robust stability"; bbrl/stability/contact.py). physics=rbe is the paper's plain RBE.
 name: robust
 mu: 0.8              # Coulomb friction (the paper leaves it open; the group's earlier code used 0.8)
-side_mu: 0.0        # friction on vertical faces: none (nothing squeezes blocks placed side by side)
+side_mu: 0.0         # friction on side faces: none (nothing squeezes blocks placed side by side)
+side_normal_z: 0.55  # side contacts (side_mu = 0): |normal_z| below this, every face steeper than 57° (README: "The physics gap")
 tol: 1.0e-3          # contact distance (block units; also penetration and clearance below when null): engine-settled
                      # blocks rest within the engine's collision slop (1e-4), so 1e-6 would miss their contacts
 penetration: null    # overlap allowed with a placed block (null: tol)
