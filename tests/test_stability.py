@@ -379,6 +379,70 @@ def test_side_friction_applies_only_to_contacts_between_vertical_faces():
     assert ContactModel(mu=0.5).side_mu == 0.5  # default: the paper's RBE, one coefficient
 
 
+def test_side_normal_z_makes_every_face_steeper_than_its_angle_a_side_contact():
+    # the 60-degree faces of a trapezoid have |normal_z| = cos 60 = 0.5; a 50-degree slope has cos 50 = 0.643
+    deg = np.radians([0.0, 90.0, 60.0, 120.0, 50.0])  # the face's angle to the horizontal
+    normals = np.stack([np.sin(deg), np.cos(deg)], 1)
+    flat_only = ContactModel(mu=0.8, side_mu=0.0, side_normal_z=0.55)
+    np.testing.assert_array_equal(flat_only.friction(normals), [0.8, 0.0, 0.0, 0.0, 0.8])
+    with pytest.raises(ValueError, match="side_normal_z must lie in"):
+        ContactModel(side_normal_z=1.5)
+
+
+#: Two 60-degree supports (a trapezoid at 240 degrees on the left; on the right one at 120 degrees, or an upright one)
+#: and an inverted trapezoid between them, with their corners (block units) for the hand computations below.
+_H = math.sqrt(3) / 2  # a trapezoid's height; its centroid lies 4/9 of it above the long face
+LEFT_60 = Block("trapezoid", Pose(-7 / 6, 7 * _H / 9, 240.0))
+RIGHT_SYMMETRIC = Block("trapezoid", Pose(5 / 3, 7 * _H / 9, 120.0))
+RIGHT_LOW = Block("trapezoid", Pose(1.5, 4 * _H / 9, 0.0))
+KEYSTONE = Block("trapezoid", Pose(0.25, _H / 2 + 5 * _H / 9, 180.0))
+ROBUST_FLAT = dict(side_mu=0.0, min_margin=0.02, tol=1e-3, angle_tol_deg=1.0)
+
+
+def _engine_stands(blocks) -> bool:
+    """Independent truth: the blocks placed one by one, exactly, in the rigid-body engine."""
+    from bbrl.certify import stands
+    from bbrl.world import DEFAULT_SETTINGS
+
+    return stands(blocks, DEFAULT_SETTINGS)[0]
+
+
+def test_the_keystone_fixtures_have_the_corners_the_hand_computations_use():
+    h = _H
+    corners = {
+        LEFT_60: [[-1.0, 2 * h], [-2.0, 0.0], [-1.0, 0.0], [-0.5, h]],
+        RIGHT_SYMMETRIC: [[2.5, 0.0], [1.5, 2 * h], [1.0, h], [1.5, 0.0]],
+        RIGHT_LOW: [[0.5, 0.0], [2.5, 0.0], [2.0, h], [1.0, h]],
+        KEYSTONE: [[1.25, 1.5 * h], [-0.75, 1.5 * h], [-0.25, 0.5 * h], [0.75, 0.5 * h]],
+    }
+    for block, want in corners.items():
+        np.testing.assert_allclose(block.polygon, want, atol=1e-9)
+
+
+def test_a_keystone_wedged_symmetrically_between_60_degree_faces_stands_on_normal_forces_alone():
+    # hand-computed: the two contacts (the upper half of each slanted face) are mirror images about x = 0.25, the
+    # keystone's centroid; two normal forces N at 30 degrees from vertical balance the weight W with N = W, and their
+    # lines of action meet on the weight's line with room on both contacts
+    blocks = [LEFT_60, RIGHT_SYMMETRIC, KEYSTONE]
+    polys = [b.polygon for b in blocks]
+    assert stability.check(polys, ContactModel(**ROBUST_FLAT, side_normal_z=0.55), margin=False).stable
+    assert _engine_stands(blocks)
+
+
+def test_an_asymmetric_keystone_needs_friction_on_its_slanted_faces():
+    # contacts over the upper half of the left face and the lower half of the right one: the two normal forces'
+    # lines of action cross the weight's line x = 0.25 at z in [1.299, 1.877] (left) and [0.722, 1.299] (right), so
+    # they meet only at the contacts' ends, a knife edge (margin 0): infeasible without friction on the slanted
+    # faces, feasible with it (mu 0.8). The engine keeps it standing: the rule's known false rejection.
+    blocks = [LEFT_60, RIGHT_LOW, KEYSTONE]
+    polys = [b.polygon for b in blocks]
+    assert stability.check(polys, ContactModel(**ROBUST_FLAT, side_normal_z=0.05), margin=False).stable
+    assert not stability.check(polys, ContactModel(**ROBUST_FLAT, side_normal_z=0.55), margin=False).stable
+    knife = stability.check(polys, ContactModel(side_mu=0.0, side_normal_z=0.55, tol=1e-3, angle_tol_deg=1.0))
+    assert knife.stable and knife.margin < 1e-6  # plain RBE without slanted friction: exactly on the knife edge
+    assert _engine_stands(blocks)
+
+
 def test_a_redundant_vertex_on_an_edge_or_a_repeated_vertex_is_merged():
     square = sq(0, 0.5)
     on_edge = [square[0], [0.0, 0.0], *square[1:]]  # a fifth vertex in the middle of the bottom face
@@ -535,3 +599,30 @@ def test_check_refuses_overlap_beyond_the_penetration_allowance_not_the_contact_
     assert stability.check(pair, ContactModel(tol=0.03, penetration=0.06, angle_tol_deg=3.0)).stable
     with pytest.raises(stability.InvalidAssemblyError, match="polygons 0 and 1 overlap"):
         stability.check(pair, ContactModel(tol=0.10, penetration=0.03, angle_tol_deg=3.0))
+
+
+def test_learned_structures_that_friction_on_slanted_faces_holds_fall_in_the_engine_and_the_default_rejects_them():
+    # tests/data/slanted_friction_falls.json: two learned solutions (t06, t14) that a policy trained under
+    # side_normal_z 0.05 found. Under that rule every prefix is robust-stable; the engine (independent truth) drops
+    # a block; side_normal_z 0.55 (the physics=robust default) rejects a prefix up to the block that falls.
+    import json
+    from pathlib import Path
+
+    from bbrl.certify import stands
+    from bbrl.config import physics_preset
+    from bbrl.world import DEFAULT_SETTINGS
+
+    data = json.loads((Path(__file__).parent / "data" / "slanted_friction_falls.json").read_text())
+    default = physics_preset("robust").contact
+    assert default.side_normal_z == 0.55
+    slanted = default.replace(side_normal_z=0.05)
+    for s in data["structures"]:
+        blocks = [Block(p["shape"], Pose(p["x"], p["z"], p["theta"])) for p in s["placements"]]
+        falls_at = s["engine_falls_at_block"]
+        assert stands(blocks, DEFAULT_SETTINGS) == (False, falls_at - 1), s["task"]
+
+        def prefix_stable(contact, k, blocks=blocks):
+            return stability.check([b.polygon for b in blocks[:k]], contact, margin=False).stable
+
+        assert all(prefix_stable(slanted, k) for k in range(1, len(blocks) + 1)), s["task"]
+        assert not all(prefix_stable(default, k) for k in range(1, falls_at + 1)), s["task"]

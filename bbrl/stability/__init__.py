@@ -32,8 +32,9 @@ reports ``margin = 0``; the empty assembly reports the cap ``MARGIN_CAP``.
 *Robust stability*: with a :class:`ContactModel` whose ``min_margin`` is positive, an
 assembly is stable only if (RBE) also holds with ``w ± min_margin h`` on the right-hand
 side (it resists a horizontal acceleration of ``min_margin · g`` either way); ``inset``
-shrinks every contact segment; ``side_mu`` is the friction coefficient between vertical
-faces. :class:`ContactModel`'s field defaults are the paper's RBE (no margin, no inset,
+shrinks every contact segment; ``side_mu`` is the friction coefficient of side contacts
+(faces steeper than ``side_normal_z`` says; the config's default: every face that is not
+horizontal). :class:`ContactModel`'s field defaults are the paper's RBE (no margin, no inset,
 ``side_mu = mu``); the config's default (``physics=robust``) is stricter.
 
 Layout (compas_cra's setup-vs-solve split): :mod:`.equilibrium` builds the matrices,
