@@ -327,9 +327,10 @@ def bench_policy(repeats: int) -> None:
     from torchrl.objectives import HardUpdate
 
     from bbrl.loss import SuccessorFeatureLoss
-    from bbrl.nets import SuccessorFeatures, stack_inputs
+    from bbrl.nets import SuccessorFeatures, native_bf16, stack_inputs
+    from bbrl.tracking import cpu_model
 
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_model()}, native bf16: {native_bf16()}")
     print(f"{'widths':>16s} {'precision':>10s} {'ms/candidate':>13s} {'module path':>12s} {'ms/Adam step (B=32)':>20s}")
     g = torch.Generator().manual_seed(0)
     for widths in [(8, 16, 32, 64), (8, 16, 32), (16, 32, 64)]:
@@ -338,15 +339,13 @@ def bench_policy(repeats: int) -> None:
             x = torch.rand(128, 64, 64, generator=g)
             a = torch.rand(128, 64, 64, generator=g) > 0.9
             t = torch.rand(128, 2, 64, 64, generator=g)
-            with torch.no_grad():  # no autograd: bf16 runs the fused path (bbrl.nets.fused_unet)
+            with torch.no_grad():  # no autograd: the fused path (bbrl.nets.fused_unet), in either precision
                 net(x, a, t)
                 inf = _median_time(lambda net=net, x=x, a=a, t=t: net(x, a, t), repeats) / 128
 
                 # the module path (one kernel per layer and per activation), for the fused path's ratio
                 def layers(net=net, x=x, a=a, t=t, bf16=bf16):
-                    inp = stack_inputs(x, a, t)
-                    if bf16:
-                        inp = inp.contiguous(memory_format=torch.channels_last)
+                    inp = stack_inputs(x, a, t).contiguous(memory_format=torch.channels_last)
                     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                         return net.unet(inp).float() + net.phi(a, None, t)
 

@@ -115,7 +115,7 @@ class AgentConfig:
     restarts: int = MISSING
     restart_keep: int = MISSING
     return_bound: bool = MISSING
-    bf16: bool = MISSING
+    bf16: Any = MISSING  # auto | true | false (bbrl.nets.resolve_bf16)
     grad_clip: float = MISSING
     candidate_chunk: int = MISSING
 

@@ -17,11 +17,15 @@ two 3×3 convolutions with ReLU; 2×2 max-pooling between levels; 2×2 transpose
 convolutions back up with skip connections (concatenation); a final 1×1 convolution.
 Any number of levels ≥ 2 (``len(widths)``); ``d`` must be divisible by ``2^(levels-1)``.
 
-Inference on CPU in bf16 (no autograd: rollouts, the greedy pass, the target argmax and the loss's
+Inference without autograd on CPU (rollouts, the greedy pass, the target argmax and the loss's
 ``Ψ(S', A')``) runs the same layers through oneDNN's fused convolution + ReLU
-(:func:`fused_unet`) instead of one kernel per layer and one per activation: the outputs are the
-same numbers (each convolution is the same oneDNN bf16 kernel; the ReLU is applied to its output
-inside it), 1.25–1.8× faster on one core (measured: ``python -m bbrl.bench policy``; README).
+(:func:`fused_unet`) instead of one kernel per layer and one per activation, in bf16 or fp32: the
+outputs are the layers' own numbers (in bf16 bit for bit: each convolution is the same oneDNN
+kernel, the ReLU applied to its output inside it; in fp32 within 1e-6). Weights and activations are
+channels-last in both precisions (about 1.8× faster than the default layout in fp32 on an AVX-512
+core; measured: ``python -m bbrl.bench policy``; README). bf16 pays only where the CPU computes it
+natively (AVX512-BF16 or AMX): elsewhere it is emulated and slower than fp32, so a run's
+``agent.bf16=auto`` resolves to :func:`native_bf16` (:func:`resolve_bf16`).
 """
 
 from __future__ import annotations
@@ -109,14 +113,32 @@ def _fusable() -> bool:
 FUSABLE = _fusable()
 
 
-def fused_unet(unet: UNet, x: torch.Tensor) -> torch.Tensor:
-    """``unet(x)`` in bf16 without autograd, each 3×3 convolution fused with its ReLU (oneDNN).
+def native_bf16() -> bool:
+    """Whether this CPU computes bf16 in hardware (AVX512-BF16 or AMX), where bf16 inference and training pay."""
+    cpu = getattr(torch, "cpu", None)
+    checks = [getattr(cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    return any(bool(check()) for check in checks if callable(check))
 
-    ``x`` ``(N, 4, d, d)``; returns bf16 ``(N, out_channels, d, d)``, the same values as
-    ``unet(x)`` under bf16 autocast. Reads the module's current weights (also those a
-    ``TensorDictParams.to_module`` swapped in), so it is valid for the online and the target network.
+
+def resolve_bf16(setting: object) -> bool:
+    """``agent.bf16``: ``true``/``false`` as given, ``"auto"`` → :func:`native_bf16`; anything else is refused."""
+    if isinstance(setting, bool):
+        return setting
+    if isinstance(setting, str) and setting.strip().lower() in ("auto", "true", "false"):
+        word = setting.strip().lower()
+        return native_bf16() if word == "auto" else word == "true"
+    raise ValueError(f"agent.bf16 must be auto, true or false, got {setting!r}")
+
+
+def fused_unet(unet: UNet, x: torch.Tensor, dtype: torch.dtype = torch.bfloat16) -> torch.Tensor:
+    """``unet(x)`` in ``dtype`` without autograd, each 3×3 convolution fused with its ReLU (oneDNN).
+
+    ``x`` ``(N, 4, d, d)``; returns ``dtype`` ``(N, out_channels, d, d)``: for bf16 the same values as
+    ``unet(x)`` under bf16 autocast, for float32 those of ``unet(x)``. Reads the module's current weights
+    (also those a ``TensorDictParams.to_module`` swapped in), so it is valid for the online and the target
+    network.
     """
-    bf, cl = torch.bfloat16, torch.channels_last
+    bf, cl = dtype, torch.channels_last
     conv = torch.ops.mkldnn._convolution_pointwise
     conv_t = torch.ops.mkldnn._convolution_transpose_pointwise
 
@@ -148,7 +170,7 @@ def stack_inputs(state: torch.Tensor, action: torch.Tensor, task: torch.Tensor) 
 
 
 class SuccessorFeatures(nn.Module):
-    """Ψθ(S, A, T) on feature images, with optional bf16 autocast and channels-last memory on CPU.
+    """Ψθ(S, A, T) on feature images, channels-last, with optional bf16 autocast (``auto``: :func:`resolve_bf16`).
 
     ``forward(state, action, task, ends, reach)`` takes ``(N, d, d)``, ``(N, d, d)``, ``(N, 2, d, d)``
     (and ``(N,)``, ``(N,)``) and returns ``(N, 2, d, d)`` in float32. With ``residual`` (the default
@@ -185,8 +207,7 @@ class SuccessorFeatures(nn.Module):
         self.reach_support = None if reach_support is None else float(reach_support)
         if self.residual:
             self.unet.zero_output()  # the untrained Ψθ is exactly φ(A): a greedy-on-reward policy
-        if self.bf16:
-            self.unet.to(memory_format=torch.channels_last)
+        self.unet.to(memory_format=torch.channels_last)
 
     def forward(
         self,
@@ -220,11 +241,10 @@ class SuccessorFeatures(nn.Module):
         return out + self.phi(action, reach, task)
 
     def _future(self, x: torch.Tensor) -> torch.Tensor:
-        """The U-Net output (float32) for stacked inputs ``x`` ``(N, 4, d, d)``; fused without autograd (bf16, CPU)."""
-        if self.bf16 and FUSABLE and x.device.type == "cpu" and not torch.is_grad_enabled():
-            return fused_unet(self.unet, x).float()
-        if self.bf16:
-            x = x.contiguous(memory_format=torch.channels_last)
+        """The U-Net output (float32) for stacked inputs ``x`` ``(N, 4, d, d)``; fused without autograd on CPU."""
+        if FUSABLE and x.device.type == "cpu" and not torch.is_grad_enabled():
+            return fused_unet(self.unet, x, torch.bfloat16 if self.bf16 else torch.float32).float()
+        x = x.contiguous(memory_format=torch.channels_last)
         with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             return self.unet(x).float()
 

@@ -5,7 +5,7 @@
     RUN_DIR/
       .hydra/                    Hydra's config.yaml, overrides.yaml (when run through Hydra)
       config_resolved.yaml       the resolved config
-      meta.json                  git commit and dirty flag, package versions, seed, command, host
+      meta.json                  git commit and dirty flag, package versions, seed, command, host, CPU (native bf16?)
       metrics.csv                one row per episode (train/*, loss/*, perf/*), rewritten each episode
       records.csv                one row per (episode, task, kind): greedy pass, exploring rollout or
                                  rollout restarted from an archived prefix (agent.restarts);
@@ -36,6 +36,7 @@ from pathlib import Path
 import torch
 
 from bbrl.config import REPO_ROOT
+from bbrl.nets import native_bf16
 
 PACKAGES = ("torch", "torchrl", "tensordict", "hydra-core", "numpy", "scipy", "shapely", "clarabel", "cvxpy",
             "rerun-sdk", "opencv-python-headless")  # fmt: skip
@@ -80,6 +81,17 @@ def _truncate_scalar_csvs(directory: Path, last_step: int) -> None:
         f.write_text("".join(f"{ln}\n" for ln in keep))
 
 
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; else ``platform.processor()``), for comparing wall clocks."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text(encoding="utf-8").splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
 class RunTracker:
     """Metadata, per-episode metrics and per-task records of one training run."""
 
@@ -96,6 +108,8 @@ class RunTracker:
             "python": sys.version.split()[0],
             "platform": platform.platform(),
             "host": socket.gethostname(),
+            "cpu": cpu_model(),
+            "cpu_native_bf16": native_bf16(),  # what agent.bf16=auto resolves to on this machine
             "seed": seed,
             "command": " ".join(sys.argv),
             "torch_threads": torch.get_num_threads(),

@@ -54,7 +54,7 @@ from bbrl.archive import EpisodeArchive, PrefixPolicy, Trajectory, placement_key
 from bbrl.env import AssemblyEnv
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
-from bbrl.nets import SuccessorFeatures
+from bbrl.nets import SuccessorFeatures, resolve_bf16
 from bbrl.policy import SuccessorFeaturePolicy, save_policy
 from bbrl.progress import progress_bar
 from bbrl.protocol import first_successes
@@ -140,7 +140,7 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
     """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4)."""
     net_config = {
         "widths": list(a.widths),
-        "bf16": bool(a.bf16),
+        "bf16": resolve_bf16(a.bf16),  # auto: bf16 where the CPU has it natively; stored resolved
         "residual": bool(a.residual),
         "reach_support": reach_support_level(float(a.reach_support_radius), env.feature_spec),
         "reach_at": env.feature_spec.reach_at,  # the residual's φ(S, A) is the features' own

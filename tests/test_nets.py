@@ -84,9 +84,9 @@ def test_an_untrained_residual_net_is_the_features_phi_with_the_reach_at_the_tar
         SuccessorFeatures((4, 8), reach_at="pixels")
 
 
-def _random_net(widths=(8, 16, 32, 64)):
+def _random_net(widths=(8, 16, 32, 64), bf16=True):
     torch.manual_seed(3)
-    net = SuccessorFeatures(widths, bf16=True, residual=True)
+    net = SuccessorFeatures(widths, bf16=bf16, residual=True)
     for p in net.parameters():
         torch.nn.init.normal_(p, std=0.2)
     g = torch.Generator().manual_seed(4)
@@ -103,7 +103,7 @@ def test_fused_inference_is_the_layers_own_arithmetic(monkeypatch):
     net, (state, action, task) = _random_net()
     calls = []
     fused_unet = nets.fused_unet
-    monkeypatch.setattr(nets, "fused_unet", lambda unet, x: calls.append(len(x)) or fused_unet(unet, x))
+    monkeypatch.setattr(nets, "fused_unet", lambda unet, x, dtype: calls.append(len(x)) or fused_unet(unet, x, dtype))
     with torch.no_grad():
         fused = net(state, action, task)
     assert calls == ([5] if nets.FUSABLE else [])  # the no-autograd path is the fused one wherever it can be
@@ -117,6 +117,37 @@ def test_fused_inference_is_the_layers_own_arithmetic(monkeypatch):
     scale = float(exact.abs().max())
     assert scale > 1.0  # the random weights give the future a real magnitude
     assert float((fused - exact).abs().max()) < 0.05 * scale
+
+
+def test_fp32_inference_is_fused_too_and_equals_the_fp32_layers(monkeypatch):
+    """fp32 (``agent.bf16`` false, or ``auto`` on a CPU without native bf16) takes the fused path as well, with the
+    plain fp32 layers' values (contiguous layout, autograd on) to float32 rounding."""
+    net, (state, action, task) = _random_net(bf16=False)
+    dtypes = []
+    fused_unet = nets.fused_unet
+    monkeypatch.setattr(nets, "fused_unet", lambda unet, x, dtype: dtypes.append(dtype) or fused_unet(unet, x, dtype))
+    with torch.no_grad():
+        fused = net(state, action, task)
+    assert dtypes == ([torch.float32] if nets.FUSABLE else [])
+    x = nets.stack_inputs(state, action, task).contiguous()
+    layers = net.unet(x).detach() + net.phi(action, None, task)
+    scale = float(layers.abs().max())
+    assert scale > 1.0
+    assert float((fused - layers).abs().max()) < 1e-5 * scale
+
+
+def test_bf16_auto_follows_the_cpu_and_other_settings_are_refused(monkeypatch):
+    """``auto`` is bf16 exactly where the CPU has AVX512-BF16 or AMX; true/false pass; a typo names the setting."""
+    for avx, amx in ((False, False), (True, False), (False, True)):
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda v=avx: v, raising=False)
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda v=amx: v, raising=False)
+        assert nets.native_bf16() is (avx or amx)
+        assert nets.resolve_bf16("auto") is (avx or amx)
+        assert nets.resolve_bf16(True) is True and nets.resolve_bf16("false") is False
+    with pytest.raises(ValueError, match="agent.bf16 must be auto, true or false, got 'fast'"):
+        nets.resolve_bf16("fast")
+    with pytest.raises(ValueError, match="agent.bf16"):
+        nets.resolve_bf16(1)
 
 
 def test_fused_inference_reads_the_parameters_swapped_in_for_the_target_network():
