@@ -21,7 +21,7 @@ Inference without autograd on CPU (rollouts, the greedy pass, the target argmax 
 ``Ψ(S', A')``) runs the same layers through oneDNN's fused convolution + ReLU
 (:func:`fused_unet`) instead of one kernel per layer and one per activation, in bf16 or fp32: the
 outputs are the layers' own numbers (in bf16 bit for bit: each convolution is the same oneDNN
-kernel, the ReLU applied to its output inside it; in fp32 within 1e-6). Weights and activations are
+kernel, the ReLU applied to its output inside it; in fp32 to float32 rounding). Weights and activations are
 channels-last in both precisions (about 1.8× faster than the default layout in fp32 on an AVX-512
 core; measured: ``python -m bbrl.bench policy``; README). bf16 pays only where the CPU computes it
 natively (AVX512-BF16 or AMX): elsewhere it is emulated and slower than fp32, so a run's
@@ -124,8 +124,8 @@ def resolve_bf16(setting: object) -> bool:
     """``agent.bf16``: ``true``/``false`` as given, ``"auto"`` → :func:`native_bf16`; anything else is refused."""
     if isinstance(setting, bool):
         return setting
-    if isinstance(setting, str) and setting.strip().lower() in ("auto", "true", "false"):
-        word = setting.strip().lower()
+    word = setting.strip().lower() if isinstance(setting, str) else None
+    if word in ("auto", "true", "false"):
         return native_bf16() if word == "auto" else word == "true"
     raise ValueError(f"agent.bf16 must be auto, true or false, got {setting!r}")
 
@@ -138,12 +138,12 @@ def fused_unet(unet: UNet, x: torch.Tensor, dtype: torch.dtype = torch.bfloat16)
     (also those a ``TensorDictParams.to_module`` swapped in), so it is valid for the online and the target
     network.
     """
-    bf, cl = dtype, torch.channels_last
+    cl = torch.channels_last
     conv = torch.ops.mkldnn._convolution_pointwise
     conv_t = torch.ops.mkldnn._convolution_transpose_pointwise
 
     def w(m: nn.Module) -> tuple[torch.Tensor, torch.Tensor]:
-        return m.weight.detach().to(bf).contiguous(memory_format=cl), m.bias.detach().to(bf)
+        return m.weight.detach().to(dtype).contiguous(memory_format=cl), m.bias.detach().to(dtype)
 
     def double(block: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
         for c in (block[0], block[2]):
@@ -151,7 +151,7 @@ def fused_unet(unet: UNet, x: torch.Tensor, dtype: torch.dtype = torch.bfloat16)
         return x
 
     unet.check_size(x)
-    x = x.to(bf).contiguous(memory_format=cl)
+    x = x.to(dtype).contiguous(memory_format=cl)
     skips = []
     for i, block in enumerate(unet.down):
         if i:

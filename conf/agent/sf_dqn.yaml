@@ -23,6 +23,6 @@ restarts: 0                 # > 0: this many extra rollouts per episode for each
 restart_keep: 4             # best distinct trajectories kept per task for the restarts
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
 return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
-bf16: auto                  # auto: bf16 autocast where the CPU computes bf16 natively (AMX/AVX512-BF16: 2-3x faster than fp32 there; README Performance), fp32 elsewhere (emulated bf16 is slower); true | false
+bf16: auto                  # auto: bf16 autocast where the CPU computes bf16 natively (on AMX: 3.2x per candidate, 2x per Adam step against fp32 in the default layout; README Performance), fp32 elsewhere (emulated bf16 is slower); true | false
 grad_clip: 10.0
 candidate_chunk: 256        # candidates per U-Net call
