@@ -178,6 +178,7 @@ class EvalConfig:
     engine: Any = MISSING  # conf/engine/*.yaml: rigid-body engine settings (bbrl.world.EngineSettings)
     policy: str = MISSING  # random | greedy | beam | checkpoint
     checkpoint: str | None = MISSING
+    checkpoint_bf16: Any = MISSING  # trained | auto | true | false (bbrl.evaluate.checkpoint_precision)
     record: bool = MISSING
     seed: int = MISSING
     beam_width: int = MISSING

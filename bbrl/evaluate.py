@@ -30,6 +30,7 @@ from tensordict.nn import TensorDictModuleBase
 from bbrl import config
 from bbrl.assembly import Physics
 from bbrl.features import FeatureSpec
+from bbrl.nets import resolve_bf16
 from bbrl.planners import BeamPolicy, GreedyPolicy, RandomPolicy
 from bbrl.progress import progress_bar
 from bbrl.rollout import EpisodeResult, recording_path, result_table, run_episode, summarize
@@ -56,6 +57,7 @@ def make_policy(
     checkpoint: str | None,
     device: str,
     feature_spec: FeatureSpec | None = None,
+    checkpoint_bf16: bool | None = None,
 ) -> TensorDictModuleBase:
     """A policy by name, built with every setting it takes.
 
@@ -74,6 +76,8 @@ def make_policy(
         checkpoint: A policy file (``policy.pt``), a training checkpoint or a run directory (``checkpoint`` only).
         device: Where the trained network runs (``checkpoint`` only).
         feature_spec: The env's features; a trained policy with other features is refused (``checkpoint`` only).
+        checkpoint_bf16: The trained network's precision: bf16 (``True``), fp32 (``False``), or as it was
+            trained (``None``; ``checkpoint`` only, :func:`bbrl.policy.load_policy`).
     """
     if name == "random":
         return RandomPolicy(seed)
@@ -89,7 +93,7 @@ def make_policy(
             raise ValueError("policy=checkpoint needs checkpoint=PATH (a .pt file or a training run directory)")
         from bbrl.policy import load_policy
 
-        return load_policy(checkpoint, device=device, feature_spec=feature_spec)
+        return load_policy(checkpoint, device=device, feature_spec=feature_spec, bf16=checkpoint_bf16)
     raise ValueError(f"policy must be one of {POLICIES}, got {name!r}")
 
 
@@ -100,7 +104,22 @@ def policy_from(cfg: DictConfig, tasks: list[Task], physics: Physics) -> TensorD
                        plan_angle_tolerance_deg=float(cfg.plan_angle_tolerance_deg),
                        plan_noise_draws=int(cfg.plan_noise_draws), plan_noise_fraction=float(cfg.plan_noise_fraction),
                        plan_stored_fallback=bool(cfg.plan_stored_fallback), checkpoint=cfg.checkpoint,
-                       device=str(cfg.device), feature_spec=config.features_from(cfg.features))  # fmt: skip
+                       device=str(cfg.device), feature_spec=config.features_from(cfg.features),
+                       checkpoint_bf16=checkpoint_precision(cfg.checkpoint_bf16))  # fmt: skip
+
+
+def checkpoint_precision(setting: object) -> bool | None:
+    """``checkpoint_bf16`` as :func:`make_policy` takes it.
+
+    ``trained`` → ``None`` (the training run's precision), else ``auto | true | false``
+    (:func:`bbrl.nets.resolve_bf16`: ``auto`` is bf16 where this CPU computes it natively).
+    """
+    if isinstance(setting, str) and setting.strip().lower() == "trained":
+        return None
+    try:
+        return resolve_bf16(setting, "checkpoint_bf16")
+    except ValueError:
+        raise ValueError(f"checkpoint_bf16 must be trained, auto, true or false, got {setting!r}") from None
 
 
 def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
@@ -129,6 +148,9 @@ def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
         e["stands"] = st
     summary = {**summarize(results), "solved_standing": sum(standing), "policy": cfg.policy,
                "trials": int(cfg.trials), "tasks_transform": str(cfg.tasks.transform)}  # fmt: skip
+    net = getattr(policy, "net", None)
+    if cfg.policy == "checkpoint" and net is not None:
+        summary["bf16"] = bool(net.bf16)  # the precision the trained network ran in (checkpoint_bf16)
     out = {"tasks": entries, "summary": summary}
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "eval.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")

@@ -153,12 +153,15 @@ def save_policy(path: str | Path, net: SuccessorFeatures, net_config: dict, feat
     return p
 
 
-def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0,
-                feature_spec: FeatureSpec | None = None) -> SuccessorFeaturePolicy:  # fmt: skip
+def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0, feature_spec: FeatureSpec | None = None,
+                bf16: bool | None = None) -> SuccessorFeaturePolicy:  # fmt: skip
     """A greedy policy from a policy file (:func:`save_policy`), a training checkpoint, or a run directory.
 
     With ``feature_spec`` (the env's), a policy trained with other features is refused with the
-    fields that differ.
+    fields that differ. ``bf16``: run the network in bf16 (``True``) or fp32 (``False``) whatever it
+    was trained in; ``None`` keeps the training run's precision. The weights are fp32 either way, so
+    only the arithmetic changes: fp32 on a CPU without native bf16 is ~3× faster per candidate
+    (README Performance), and a near-tie between two candidates may then break the other way.
     """
     p = Path(path)
     if p.is_dir():
@@ -178,7 +181,10 @@ def load_policy(path: str | Path, device: str = "cpu", epsilon: float = 0.0,
                 f"{p} was trained with other features than this run's: "
                 + ", ".join(f"features.{k}={a!r} (here {b!r})" for k, (a, b) in diff.items())
             )
-    net = SuccessorFeatures(**ckpt["net_config"]).to(device)
+    net_config = dict(ckpt["net_config"])
+    if bf16 is not None:
+        net_config["bf16"] = bool(bf16)
+    net = SuccessorFeatures(**net_config).to(device)
     try:
         net.load_state_dict(ckpt["net"])
     except RuntimeError as exc:

@@ -1,7 +1,8 @@
 """Deep Q-learning with successor features — Algorithm 1 of the paper — as a readable loop.
 
 ``python -m bbrl.train env=sim tasks=all`` runs the paper protocol (M = 50 episodes over
-the 15 tasks, γ = 0.9, lr = 5·10⁻⁴). ``debug=smoke`` is a 2-episode, 2-task, tiny-net run
+the 15 tasks, γ = 0.9, lr = 5·10⁻⁴ at the start, here decaying linearly to ``agent.lr_end`` by the
+last episode; ``agent.lr_end=5e-4`` is the paper's constant rate). ``debug=smoke`` is a 2-episode, 2-task, tiny-net run
 for tests. ``resume=RUN_DIR`` continues a stopped or killed run from its last checkpoint
 (it reuses that run's configuration and directory). Everything the run produces is listed
 in :mod:`bbrl.tracking`.

@@ -11,6 +11,8 @@ defaults:
 
 policy: beam
 checkpoint: null
+checkpoint_bf16: trained  # the trained network's precision: trained (as its run) | auto (bf16 only where the CPU has it
+                         # natively) | true | false; fp32 on a CPU without native bf16 is ~3x faster (README Performance)
 record: true
 seed: 0
 beam_width: 64

@@ -93,3 +93,12 @@ def test_unknown_task_names_are_reported():
     cfg = cfg_for("tasks.names=[t99_nope]")
     with pytest.raises(TaskError, match="t99_nope"):
         evaluate(cfg, "/tmp/unused")
+
+
+def test_a_trained_policy_is_evaluated_in_the_precision_checkpoint_bf16_names(tmp_path):
+    shipped = CONF_DIR.parent / "outputs" / "reference" / "paper_protocol" / "seed0" / "policy.pt"
+    cfg = cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]", "checkpoint_bf16=false")
+    assert evaluate(cfg, tmp_path)["summary"]["bf16"] is False  # trained in bf16, run in fp32
+    with pytest.raises(ValueError, match="checkpoint_bf16 must be trained, auto, true or false, got 'half'"):
+        evaluate(cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]",
+                         "checkpoint_bf16=half"), tmp_path)  # fmt: skip

@@ -40,3 +40,27 @@ def test_a_shipped_policy_loads_and_runs_a_task(seed):
     env = AssemblyEnv([benchmark()[0]])
     r = run_episode(env, policy, 0)
     assert r.n_blocks >= 1 and r.outcome in ("solved", "dead_end", "max_blocks")
+
+
+def test_a_policy_runs_in_the_precision_asked_for_with_its_own_weights(tmp_path):
+    from bbrl.evaluate import checkpoint_precision
+
+    cfg = {"widths": [4, 8], "bf16": True, "residual": True}
+    net = SuccessorFeatures(**cfg)
+    torch.nn.init.normal_(net.unet.head.weight, std=0.5, generator=torch.Generator().manual_seed(1))  # zero at init
+    path = save_policy(tmp_path / "policy.pt", net, cfg, asdict(FeatureSpec()))
+    assert load_policy(path).net.bf16 and load_policy(path, bf16=None).net.bf16  # as trained
+    fp32 = load_policy(path, bf16=False).net
+    assert not fp32.bf16
+    for a, b in zip(net.state_dict().values(), fp32.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    g = torch.Generator().manual_seed(0)
+    s, a, t = (torch.rand(3, 64, 64, generator=g), torch.rand(3, 64, 64, generator=g) > 0.9,
+               torch.rand(3, 2, 64, 64, generator=g))  # fmt: skip
+    with torch.no_grad():
+        psi16, psi32 = load_policy(path).net(s, a, t), fp32(s, a, t)
+    assert psi32.dtype == torch.float32 and 0 < (psi16 - psi32).abs().max() < 0.05 * psi32.abs().max()
+    assert checkpoint_precision("trained") is None and checkpoint_precision(False) is False
+    assert checkpoint_precision("true") is True
+    with pytest.raises(ValueError, match="checkpoint_bf16 must be trained, auto, true or false, got 'half'"):
+        checkpoint_precision("half")
