@@ -12,7 +12,7 @@ defaults:
 policy: beam
 checkpoint: null
 checkpoint_bf16: trained  # the trained network's precision: trained (as its run) | auto (bf16 only where the CPU has it
-                         # natively) | true | false; fp32 on a CPU without native bf16 is ~3x faster (README Performance)
+                         # natively) | true | false; on a CPU without native bf16 fp32 is ~3x faster per candidate (README Performance)
 record: true
 seed: 0
 beam_width: 64
