@@ -22,7 +22,7 @@ plan_angle_tolerance_deg: 5.0  # degrees: ... and turned by at most this much
 plan_noise_draws: 10   # beam: closed-loop noisy engine replays at the paper's placement noise (bbrl/planners.py);
                        # a plan standing in fewer than plan_noise_fraction of them is replaced by one at most a
                        # block longer that does; 0: off
-plan_noise_fraction: 0.9  # closed loop, seeds 0-2: 15/13/14 tasks at 0.8, 15/14/14 at 0.9 (README)
+plan_noise_fraction: 0.9  # closed loop, seeds 0-2: 15/13/14 tasks at 0.8, 15/14/14 at 0.9 with slanted friction; 13/15/13 at 0.9 today (README)
 plan_stored_fallback: true  # beam: from the empty assembly, when no searched plan passes that check, the
                        # benchmark task's stored solution is tried last (t11's hand-built lever); false: never
 frames: true
