@@ -114,12 +114,12 @@ def checkpoint_precision(setting: object) -> bool | None:
     ``trained`` → ``None`` (the training run's precision), else ``auto | true | false``
     (:func:`bbrl.nets.resolve_bf16`: ``auto`` is bf16 where this CPU computes it natively).
     """
-    if isinstance(setting, str) and setting.strip().lower() == "trained":
+    word = setting.strip().lower() if isinstance(setting, str) else setting
+    if word == "trained":
         return None
-    try:
-        return resolve_bf16(setting, "checkpoint_bf16")
-    except ValueError:
-        raise ValueError(f"checkpoint_bf16 must be trained, auto, true or false, got {setting!r}") from None
+    if isinstance(word, bool) or word in ("auto", "true", "false"):
+        return resolve_bf16(setting)
+    raise ValueError(f"checkpoint_bf16 must be trained, auto, true or false, got {setting!r}")
 
 
 def evaluate(cfg: DictConfig, run_dir: Path) -> dict[str, object]:

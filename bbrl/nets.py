@@ -120,17 +120,14 @@ def native_bf16() -> bool:
     return any(bool(check()) for check in checks if callable(check))
 
 
-def resolve_bf16(setting: object, name: str = "agent.bf16") -> bool:
-    """``agent.bf16`` (or the setting ``name``) as a bool.
-
-    ``true``/``false`` as given, ``"auto"`` → :func:`native_bf16`; anything else is refused.
-    """
+def resolve_bf16(setting: object) -> bool:
+    """``agent.bf16``: ``true``/``false`` as given, ``"auto"`` → :func:`native_bf16`; anything else is refused."""
     if isinstance(setting, bool):
         return setting
     word = setting.strip().lower() if isinstance(setting, str) else None
     if word in ("auto", "true", "false"):
         return native_bf16() if word == "auto" else word == "true"
-    raise ValueError(f"{name} must be auto, true or false, got {setting!r}")
+    raise ValueError(f"agent.bf16 must be auto, true or false, got {setting!r}")
 
 
 def fused_unet(unet: UNet, x: torch.Tensor, dtype: torch.dtype = torch.bfloat16) -> torch.Tensor:
