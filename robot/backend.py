@@ -72,6 +72,10 @@ class RobotBackend(Backend):
         reachability_mask: remove the candidates without a clear path from the action set before the
             policy chooses (:meth:`admissible`); ``False`` offers them all and only the post-choice check
             aborts (an ablation).
+        first_episode: the noise stream the first episode after :meth:`seed` draws: ``k`` gives it the
+            stream of episode ``k`` of a run with that seed (:meth:`seed`), so one episode of a seeded
+            closed-loop run replays alone (``tasks.names=[t07_twin_towers] env.backend.first_episode=7``:
+            t07 as the 7th task of ``tasks=all``).
     """
 
     def __init__(
@@ -85,9 +89,13 @@ class RobotBackend(Backend):
         first_marker_id: int = 0,
         keep_frame: bool = True,
         reachability_mask: bool = True,
+        first_episode: int = 1,
     ) -> None:
         if max_pick_retries < 0:
             raise ValueError(f"max_pick_retries must be nonnegative, got {max_pick_retries}")
+        if isinstance(first_episode, bool) or not isinstance(first_episode, int) or first_episode < 1:
+            raise ValueError(f"env.backend.first_episode must be an integer >= 1, got {first_episode!r}")
+        self.first_episode = first_episode
         self.driver = driver
         self.camera = camera
         if perception is None:
@@ -110,7 +118,7 @@ class RobotBackend(Backend):
         if camera is not None:
             camera.attach(driver)
         self._seed: int | None = None  # set by seed(): then every reset reseeds driver and camera
-        self._seeded_episodes = 0
+        self._seeded_episodes = first_episode - 1
         self._ids: list[int] = []  # marker ids in placement order
         self._known: dict[int, Block] = {}  # last observed block per marker id
         self._episode = -1
@@ -149,9 +157,10 @@ class RobotBackend(Backend):
         stream (derived from ``seed`` and ``k``), so a
         change in one episode (a step aborted, another placement chosen) leaves the noise of the
         others as it was: two variants of a closed-loop run meet the same noise task by task.
+        With ``first_episode`` = k the first episode after the seed is counted as episode k.
         """
         self._seed = None if seed is None else int(seed)
-        self._seeded_episodes = 0
+        self._seeded_episodes = self.first_episode - 1
         self._seed_parts(seed)
 
     def _seed_parts(self, seed: int | None) -> None:

@@ -17,6 +17,10 @@ engine says so. Variants: ``beam`` (the default robust physics, ``physics=robust
 (the trained successor-feature policy of the same seed,
 ``--checkpoints 'RUN_DIR_PATTERN_{seed}'``). Run directories with the step logs go to ``--runs`` (git-ignored); a
 variant and seed whose summary is already in ``--out`` is not run again unless ``--force``.
+
+One episode of a run replays alone with the noise it met there: the run's ``command`` (in its summary) with
+``tasks.names=[TASK] env.backend.first_episode=K`` for the K-th task of ``tasks=all``
+(:class:`robot.backend.RobotBackend`).
 """
 
 from __future__ import annotations

@@ -53,6 +53,8 @@ backend:
   first_marker_id: 0
   keep_frame: true
   reachability_mask: true    # drop unreachable placements before the policy chooses (false: only abort after)
+  first_episode: 1           # the noise stream of the first episode: k replays episode k of a seeded run alone
+                             # (tasks.names=[t07_twin_towers] env.backend.first_episode=7: t07 of tasks=all)
 # Observed states are noisy (block units): a settled keystone wedged between its neighbours sits up
 # to ~0.1 off its commanded pose, so the contact distance that finds the faces it rests on is 0.10;
 # noise pushes neighbours into each other by up to ~0.05, so placements may overlap blocks by 0.06;

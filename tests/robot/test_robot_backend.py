@@ -154,10 +154,10 @@ def test_dry_run_walks_a_whole_episode_reporting_the_commanded_poses():
     assert [c["command"] for c in driver.commands] == ["reset"] + ["pick", "place", "retreat"] * len(commands)
 
 
-def _compose(robot: str):
+def _compose(robot: str, *overrides: str):
     config.register()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="deploy", overrides=[f"robot={robot}"])
+        return compose(config_name="deploy", overrides=[f"robot={robot}", *overrides])
 
 
 @pytest.mark.parametrize("robot", ["sim", "dry_run", "rws"])
@@ -269,3 +269,23 @@ def test_the_abb_cell_moves_along_the_path_the_safety_check_sweeps():
     safety = OmegaConf.load(ROOT / "conf/env/robot.yaml").backend.safety
     assert rws.via_z == safety.via_z
     assert rws.block_size_mm == safety.gripper.block_size_mm
+
+
+def test_first_episode_k_replays_the_noise_of_episode_k_alone():
+    task = task_by_name("t01")
+    commands = [Block("square", Pose(0.0, 0.5)), Block("square", Pose(0.0, 1.5))]
+
+    def released(n_episodes, first_episode=1):
+        driver = SimDriver(noise_xz=0.05, noise_theta_deg=1.0)
+        backend = RobotBackend(driver, None, first_episode=first_episode)
+        backend.seed(7)
+        for _ in range(n_episodes):
+            _run(backend, task, commands)
+        return driver.last_released
+
+    third = released(3)
+    assert released(1, first_episode=3) == third  # episode 3 of the run, alone
+    assert released(1, first_episode=2) != third and released(1) != third
+    with pytest.raises(ValueError, match="env.backend.first_episode must be an integer >= 1, got 0"):
+        RobotBackend(SimDriver(), None, first_episode=0)
+    assert config.backend_from(_compose("sim", "env.backend.first_episode=7")).first_episode == 7  # the CLI key
