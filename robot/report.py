@@ -224,8 +224,9 @@ def readme(agg: dict[str, object], args: argparse.Namespace) -> str:
               "the observed structure fails the backend's stability check; V collapse declared by the env's check of "
               "the observed state only (noise put a block out of bounds or too close to an obstacle); "
               "A aborted (no clear approach for the gripper, or the pick failed); "
-              "D dead end (no feasible placement left); M max blocks (the block budget ran out; the beam planner "
-              "found no plan from the observed state, said so, and fell back to its greedy choice); E error.", "",
+              "D dead end (no feasible placement left); M max blocks (the block budget ran out: the plan's "
+              "blocks, placed with drift, missed a target, or the beam planner found no plan from an observed state "
+              "(the last column of the table below) and fell back to its greedy choice); E error.", "",
               "| variant | seed | tasks solved | avg offset | max offset | measured placements | outcomes | "
               "no plan from an observed state | s |",
               "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
