@@ -5,6 +5,7 @@ import json
 import sys
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from bbrl.config import CONF_DIR, register
@@ -97,8 +98,10 @@ def test_unknown_task_names_are_reported():
 
 def test_a_trained_policy_is_evaluated_in_the_precision_checkpoint_bf16_names(tmp_path):
     shipped = CONF_DIR.parent / "outputs" / "reference" / "paper_protocol" / "seed0" / "policy.pt"
-    cfg = cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]", "checkpoint_bf16=false")
-    assert evaluate(cfg, tmp_path)["summary"]["bf16"] is False  # trained in bf16, run in fp32
+    trained = bool(torch.load(shipped, map_location="cpu", weights_only=False)["net_config"]["bf16"])
+    asked = "false" if trained else "true"  # the other precision than the run's
+    cfg = cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]", f"checkpoint_bf16={asked}")
+    assert evaluate(cfg, tmp_path)["summary"]["bf16"] is (not trained)
     with pytest.raises(ValueError, match="checkpoint_bf16 must be trained, auto, true or false, got 'half'"):
         evaluate(cfg_for("policy=checkpoint", f"checkpoint={shipped}", "tasks.names=[t01_column]",
                          "checkpoint_bf16=half"), tmp_path)  # fmt: skip

@@ -27,6 +27,7 @@ env:
     name: robust
     mu: 0.8
     side_mu: 0.0
+    side_normal_z: 0.55
     tol: 0.001
     penetration: null
     clearance: null
@@ -83,7 +84,7 @@ agent:
   restarts: 0
   restart_keep: 4
   return_bound: false
-  bf16: true
+  bf16: auto
   grad_clip: 10.0
   candidate_chunk: 256
 buffer:
@@ -166,6 +167,6 @@ engine:
   max_speed: 500.0
 seed: 1
 device: cpu
-torch_threads: 1
+torch_threads: null
 resume: null
 stop_after_episode: null

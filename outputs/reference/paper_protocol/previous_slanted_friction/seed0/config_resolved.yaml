@@ -27,7 +27,6 @@ env:
     name: robust
     mu: 0.8
     side_mu: 0.0
-    side_normal_z: 0.55
     tol: 0.001
     penetration: null
     clearance: null
@@ -84,7 +83,7 @@ agent:
   restarts: 0
   restart_keep: 4
   return_bound: false
-  bf16: auto
+  bf16: true
   grad_clip: 10.0
   candidate_chunk: 256
 buffer:
@@ -167,6 +166,6 @@ engine:
   max_speed: 500.0
 seed: 0
 device: cpu
-torch_threads: null
+torch_threads: 1
 resume: null
 stop_after_episode: null
