@@ -118,7 +118,7 @@ class RobotBackend(Backend):
         if camera is not None:
             camera.attach(driver)
         self._seed: int | None = None  # set by seed(): then every reset reseeds driver and camera
-        self._seeded_episodes = first_episode - 1
+        self._seeded_episodes = 0  # episodes since seed(), which starts the count at first_episode - 1
         self._ids: list[int] = []  # marker ids in placement order
         self._known: dict[int, Block] = {}  # last observed block per marker id
         self._episode = -1
