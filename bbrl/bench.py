@@ -320,7 +320,11 @@ def bench_env(episodes_per_task: int, seed: int) -> None:
               f"{np.median(a[:, 2]):7.2f} {np.median(a[:, 3]):8.2f}")  # fmt: skip
 
 
-def bench_policy(repeats: int) -> None:
+#: The encoder widths ``bench policy`` times unless ``--widths`` names others.
+POLICY_WIDTHS = ((8, 16, 32, 64), (8, 16, 32), (16, 32, 64))
+
+
+def bench_policy(repeats: int, widths_list: tuple[tuple[int, ...], ...] = POLICY_WIDTHS) -> None:
     """U-Net cost: inference per candidate and one Adam step (B = 32), for widths and precisions."""
     import torch
     from tensordict import TensorDict
@@ -333,7 +337,7 @@ def bench_policy(repeats: int) -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {cpu_model()}, native bf16: {native_bf16()}")
     print(f"{'widths':>16s} {'precision':>10s} {'ms/candidate':>13s} {'module path':>12s} {'ms/Adam step (B=32)':>20s}")
     g = torch.Generator().manual_seed(0)
-    for widths in [(8, 16, 32, 64), (8, 16, 32), (16, 32, 64)]:
+    for widths in widths_list:
         for bf16 in (True, False):
             net = SuccessorFeatures(widths, bf16=bf16)
             x = torch.rand(128, 64, 64, generator=g)
@@ -370,6 +374,17 @@ def bench_policy(repeats: int) -> None:
                   f"{tr * 1e3:20.1f}")  # fmt: skip
 
 
+def _widths(text: str) -> tuple[int, ...]:
+    """``--widths 16-32-64-128``: positive integers joined by dashes, at least two levels."""
+    try:
+        widths = tuple(int(w) for w in text.split("-"))
+    except ValueError:
+        widths = ()
+    if len(widths) < 2 or min(widths) <= 0:
+        raise argparse.ArgumentTypeError(f"widths must be two or more positive integers joined by '-', got {text!r}")
+    return widths
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="what", required=True)
@@ -382,6 +397,13 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seed", type=int, default=0)
     p = sub.add_parser("policy", help="U-Net inference per candidate and Adam step time")
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument(
+        "--widths",
+        nargs="+",
+        type=_widths,
+        metavar="W-W-…",
+        help="encoder widths to time, e.g. 8-16-32-64 16-32-64-128 (default: the three of the README)",
+    )
     sub.add_parser("all", help="stability, env and policy")
     args = ap.parse_args(argv)
     if args.what == "all":
@@ -389,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
         bench_env(4, 0)
         bench_policy(5)
     elif args.what == "policy":
-        bench_policy(args.repeats)
+        bench_policy(args.repeats, tuple(args.widths) if args.widths else POLICY_WIDTHS)
     elif args.what == "stability":
         bench_stability(args.samples, args.seed, args.before)
     elif args.what == "env":

@@ -114,6 +114,7 @@ class AgentConfig:
     store_greedy: bool = MISSING
     restarts: int = MISSING
     restart_keep: int = MISSING
+    demo_episodes: int = MISSING  # > 0: the stored solutions stored as off-policy data in the first N episodes
     return_bound: bool = MISSING
     bf16: Any = MISSING  # auto | true | false (bbrl.nets.resolve_bf16)
     grad_clip: float = MISSING

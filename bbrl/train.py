@@ -14,7 +14,9 @@ the README's learning section tabulates them): per episode one rollout on every 
 of the targets it reached (:mod:`bbrl.hindsight`); with ``agent.restarts`` = k, every task the
 last greedy pass failed also gets k rollouts that replay a prefix of one of its best trajectories
 so far and explore from there (:mod:`bbrl.archive`; only the explored steps are stored as
-on-policy data); then ``n_policy_iter`` target-network
+on-policy data); with ``agent.demo_episodes`` = N (a labelled variant, off by default), each of the
+first N episodes also stores every task's stored solution as off-policy data
+(:mod:`bbrl.demonstration`; records kind ``demo``); then ``n_policy_iter`` target-network
 updates with ``n_optim_iter`` Adam steps on batches of ``B`` each (drawn from a working set
 of ``working_set`` transitions per update, uniformly or, with ``buffer=prioritized``, by their
 last error in Q units: :class:`bbrl.replay.TransitionReplay`), n-step targets cut at the
@@ -52,7 +54,9 @@ from torchrl.objectives import HardUpdate
 
 from bbrl import config, features
 from bbrl.archive import EpisodeArchive, PrefixPolicy, Trajectory, placement_key, trajectory_of
+from bbrl.demonstration import PlanPolicy, demonstration_plans
 from bbrl.env import AssemblyEnv
+from bbrl.geometry import Block
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures, resolve_bf16
@@ -61,7 +65,9 @@ from bbrl.progress import progress_bar
 from bbrl.protocol import first_successes
 from bbrl.replay import TransitionReplay
 from bbrl.rollout import EpisodeResult, commanded_block, recording_path, run_episode, summarize
+from bbrl.search import PlanError
 from bbrl.tracking import RunTracker, atomic_torch_save
+from bbrl.world import EngineSettings
 
 log = logging.getLogger(__name__)
 config.register()
@@ -118,6 +124,8 @@ class Learner:
     target_version: int = 0  # how many times θ̄ ← θ ran (the A' cache is valid for one version)
     grad_steps: int = 0
     hindsight_episodes: int = 0  # relabelled episodes stored (agent.hindsight)
+    #: agent.demo_episodes: the stored solution of each task that has one (bbrl.demonstration); empty when off
+    demo_plans: dict[int, tuple[Block, ...]] = field(default_factory=dict)
     last_checkpoint_s: float = 0.0  # seconds the last checkpoint took to write
     #: the loss module's diagnostics of the last update, per Adam step (logged as loss/*)
     diagnostics: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
@@ -137,8 +145,12 @@ def reach_support_level(radius: float, spec: features.FeatureSpec) -> float | No
     return math.exp(-(radius**2) / (2 * spec.sigma**2))
 
 
-def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, device: torch.device) -> Learner:
-    """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4)."""
+def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, device: torch.device,
+                 engine: EngineSettings | None = None) -> Learner:  # fmt: skip
+    """Replay buffer D, Ψθ with random weights θ, target network θ̄ ← θ (Algorithm 1, lines 2-4).
+
+    ``engine``: the engine a demonstration must stand in (``agent.demo_episodes`` > 0; ``None``: RBE alone).
+    """
     net_config = {
         "widths": list(a.widths),
         "bf16": resolve_bf16(a.bf16),  # auto: bf16 where the CPU has it natively; stored resolved
@@ -162,8 +174,15 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
     if int(a.restarts) < 0:
         raise ValueError(f"agent.restarts must be >= 0 extra rollouts per task, got {a.restarts}")
     archive = EpisodeArchive(len(env.tasks), int(a.restart_keep), seed=seed + 7919)
+    if int(a.demo_episodes) < 0:
+        raise ValueError(f"agent.demo_episodes must be >= 0 episodes (0: no demonstrations), got {a.demo_episodes}")
+    demo_plans: dict[int, tuple[Block, ...]] = {}
+    if int(a.demo_episodes) > 0:
+        demo_plans, left_out = demonstration_plans(env.tasks, env.physics, engine)
+        if left_out:
+            log.warning("agent.demo_episodes: no stored solution that replays (and stands) for %s", ", ".join(left_out))
     return Learner(net, net_config, loss, target_updater, optimizer, replay, policy, archive,
-                   last_greedy_solved=[True] * len(env.tasks))  # fmt: skip
+                   last_greedy_solved=[True] * len(env.tasks), demo_plans=demo_plans)  # fmt: skip
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
@@ -181,7 +200,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             "when its trajectory can be built again), but the backend places with noise: set agent.return_bound=false"
         )
     engine = instantiate(cfg.engine)  # the independent judge of the solutions the curve counts
-    learner = make_learner(a, cfg.buffer, env, int(cfg.seed), device)
+    learner = make_learner(a, cfg.buffer, env, int(cfg.seed), device, engine)
     tracker = RunTracker(run_dir, OmegaConf.to_yaml(cfg, resolve=True), int(cfg.seed), str(cfg.logger.backend),
                          resumed_from_episode=ckpt["episode"] if ckpt else None)  # fmt: skip
     start = _restore(ckpt, learner, env, tracker) if ckpt else 0
@@ -211,8 +230,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                         if (out := _restart(env, learner, ti, cfg)) is not None:
                             restarted.append(out[0])
                             replayed += out[1]
+                # agent.demo_episodes: the stored solutions as off-policy data (a labelled variant, off by default)
+                demos = [_demonstrate(env, learner, ti, cfg) for ti in sorted(learner.demo_plans)
+                         ] if episode <= int(a.demo_episodes) else []  # fmt: skip
             timers.seconds["inference"] = policy.inference_seconds - inference0
-            rollout_steps = sum(len(r.steps) for r in results + restarted)
+            rollout_steps = sum(len(r.steps) for r in results + restarted + demos)
             explored = results if policy.epsilon > 0 else []
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
@@ -245,10 +267,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                                policy.n_candidates_evaluated - n_evaluated0, time.perf_counter() - t_run)  # fmt: skip
             records = (_records(episode, results, standing, "greedy")
                        + _records(episode, explored, standing_explored, "explore")
-                       + _records(episode, restarted, standing_restarted, "restart"))  # fmt: skip
+                       + _records(episode, restarted, standing_restarted, "restart")
+                       + _records(episode, demos, [r.solved for r in demos], "demo"))  # fmt: skip
             row["train/restarts"] = len(restarted)
             row["train/restarts_solved"] = sum(r.solved for r in restarted)
             row["train/restart_replayed"] = replayed  # steps replayed from the archive (not stored on-policy)
+            row["train/demos"] = len(demos)
             tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
@@ -276,6 +300,19 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     if int(cfg.agent.restarts) > 0:
         _archive(learner, task_index, r)
     return _store(env, learner, task_index, cfg, r)
+
+
+def _demonstrate(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult:
+    """The task's stored solution run through the env, stored as off-policy data (``agent.demo_episodes``)."""
+    task = env.tasks[task_index]
+    r = run_episode(env, PlanPolicy(learner.demo_plans), task_index, gamma=float(cfg.agent.gamma),
+                    keep_transitions=True)  # fmt: skip
+    if not r.solved:
+        raise PlanError(f"{task.name}: its stored solution, replayed in the env, ended {r.outcome} after "
+                        f"{r.n_blocks} blocks")  # fmt: skip
+    learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=task.max_blocks, on_policy=False)
+    r.transitions.clear()
+    return r
 
 
 def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
