@@ -114,6 +114,7 @@ class AgentConfig:
     store_greedy: bool = MISSING
     restarts: int = MISSING
     restart_keep: int = MISSING
+    guided_width: int = MISSING  # > 0: tasks the last greedy pass failed get a beam search guided by the learned Q
     demo_episodes: int = MISSING  # > 0: the stored solutions stored as off-policy data in the first N episodes
     return_bound: bool = MISSING
     bf16: Any = MISSING  # auto | true | false (bbrl.nets.resolve_bf16)

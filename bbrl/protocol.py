@@ -67,11 +67,15 @@ class Run:
 def first_successes(records: list[dict], tasks: list[str]) -> tuple[dict[str, int | None], dict[str, int | None]]:
     """Per task, the first episode in which any rollout solved it, and solved it standing (``None``: never).
 
-    ``records`` are rows of ``records.csv`` (:data:`bbrl.tracking.RECORD_FIELDS`) in episode order.
+    ``records`` are rows of ``records.csv`` (:data:`bbrl.tracking.RECORD_FIELDS`) in episode order. A
+    ``demo`` row (a stored solution replayed, ``agent.demo_episodes``: :mod:`bbrl.demonstration`) is not
+    a rollout of the learner and never counts.
     """
     first: dict[str, int | None] = dict.fromkeys(tasks)
     first_standing: dict[str, int | None] = dict.fromkeys(tasks)
     for r in records:
+        if str(r.get("kind")) == "demo":
+            continue
         if str(r["solved"]) == "True" and first[str(r["task"])] is None:
             first[str(r["task"])] = int(r["episode"])
         if str(r.get("stands")) == "True" and first_standing[str(r["task"])] is None:

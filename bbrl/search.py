@@ -108,7 +108,7 @@ def _polygon_keys(shape: NDArray[np.int64], polygons: Array) -> list[tuple[int, 
 _MIRROR = np.array([-1.0, 1.0])
 
 
-def _state_key(blocks: tuple[Block, ...], mirror: bool = False) -> frozenset:
+def state_key(blocks: tuple[Block, ...], mirror: bool = False) -> frozenset:
     """The set of placed polygons (placement order does not matter); with ``mirror``, of their images under x → −x."""
     if not blocks:
         return frozenset()
@@ -404,8 +404,8 @@ def beam_search(
     if len(root) and (dist0 <= geo.EXACT_TOL).all():
         return SearchResult(task.name, True, root.blocks, root.stability(physics).margin, 0, 0.0, width,
                             None if engine is None else True, len(root))  # fmt: skip
-    key0 = _state_key(root.blocks)
-    mirror0 = _state_key(root.blocks, mirror=True)
+    key0 = state_key(root.blocks)
+    mirror0 = state_key(root.blocks, mirror=True)
     symmetric = mirror0 == key0 and mirror_symmetric(task, physics.actions)
     beam = [_Node(root.blocks, root.polygons.reshape(-1, 4, 2), key0, mirror0 if symmetric else None, dist0)]
     expanded = 0

@@ -16,7 +16,10 @@ last greedy pass failed also gets k rollouts that replay a prefix of one of its 
 so far and explore from there (:mod:`bbrl.archive`; only the explored steps are stored as
 on-policy data); with ``agent.demo_episodes`` = N (a labelled variant, off by default), each of the
 first N episodes also stores every task's stored solution as off-policy data
-(:mod:`bbrl.demonstration`; records kind ``demo``); then ``n_policy_iter`` target-network
+(:mod:`bbrl.demonstration`; records kind ``demo``); with ``agent.guided_width`` = W > 0, every task
+the last greedy pass failed also gets a beam search of width W scored by the learned Q
+(:mod:`bbrl.guided_search`), whose plan is stored as off-policy data (records kind ``guided``); then
+``n_policy_iter`` target-network
 updates with ``n_optim_iter`` Adam steps on batches of ``B`` each (drawn from a working set
 of ``working_set`` transitions per update, uniformly or, with ``buffer=prioritized``, by their
 last error in Q units: :class:`bbrl.replay.TransitionReplay`), n-step targets cut at the
@@ -57,6 +60,7 @@ from bbrl.archive import EpisodeArchive, PrefixPolicy, Trajectory, placement_key
 from bbrl.demonstration import PlanPolicy, demonstration_plans
 from bbrl.env import AssemblyEnv
 from bbrl.geometry import Block
+from bbrl.guided_search import guided_beam
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
 from bbrl.nets import SuccessorFeatures, resolve_bf16
@@ -174,6 +178,11 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
     if int(a.restarts) < 0:
         raise ValueError(f"agent.restarts must be >= 0 extra rollouts per task, got {a.restarts}")
     archive = EpisodeArchive(len(env.tasks), int(a.restart_keep), seed=seed + 7919)
+    if int(a.guided_width) < 0:
+        raise ValueError(f"agent.guided_width must be >= 0 (0: no guided search), got {a.guided_width}")
+    if int(a.guided_width) > 0 and not env.backend.exact:
+        raise ValueError("agent.guided_width > 0 replays the search's plan through the env, which needs an exact "
+                         "backend (no placement noise): set agent.guided_width=0")  # fmt: skip
     if int(a.demo_episodes) < 0:
         raise ValueError(f"agent.demo_episodes must be >= 0 episodes (0: no demonstrations), got {a.demo_episodes}")
     demo_plans: dict[int, tuple[Block, ...]] = {}
@@ -233,8 +242,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 # agent.demo_episodes: the stored solutions as off-policy data (a labelled variant, off by default)
                 demos = [_demonstrate(env, learner, ti, cfg) for ti in sorted(learner.demo_plans)
                          ] if episode <= int(a.demo_episodes) else []  # fmt: skip
+                # agent.guided_width: tasks the last greedy pass failed also get a beam search guided by the learned Q
+                guided = [_guided(env, learner, ti, cfg) for ti, done in enumerate(learner.last_greedy_solved)
+                          if not done] if int(a.guided_width) > 0 else []  # fmt: skip
             timers.seconds["inference"] = policy.inference_seconds - inference0
-            rollout_steps = sum(len(r.steps) for r in results + restarted + demos)
+            rollout_steps = sum(len(r.steps) for r in results + restarted + demos + guided)
             explored = results if policy.epsilon > 0 else []
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
@@ -260,6 +272,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 standing = [r.stands(engine) for r in results]
                 standing_explored = [r.stands(engine) for r in explored]
                 standing_restarted = [r.stands(engine) for r in restarted]
+                standing_guided = [r.stands(engine) for r in guided]
             s = summarize(results)
             s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
@@ -268,11 +281,14 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
             records = (_records(episode, results, standing, "greedy")
                        + _records(episode, explored, standing_explored, "explore")
                        + _records(episode, restarted, standing_restarted, "restart")
-                       + _records(episode, demos, [r.solved for r in demos], "demo"))  # fmt: skip
+                       + _records(episode, demos, [r.solved for r in demos], "demo")
+                       + _records(episode, guided, standing_guided, "guided"))  # fmt: skip
             row["train/restarts"] = len(restarted)
             row["train/restarts_solved"] = sum(r.solved for r in restarted)
             row["train/restart_replayed"] = replayed  # steps replayed from the archive (not stored on-policy)
             row["train/demos"] = len(demos)
+            row["train/guided"] = len(guided)
+            row["train/guided_solved"] = sum(r.solved for r in guided)
             tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
@@ -315,6 +331,23 @@ def _demonstrate(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictC
     return r
 
 
+def _guided(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult:
+    """A beam search guided by the learned Q (:mod:`bbrl.guided_search`), replayed through the env and stored.
+
+    Stored as off-policy data (the search chose the actions, not the greedy policy: one-step windows), and with
+    ``agent.hindsight`` a failed plan is relabelled too.
+    """
+    a = cfg.agent
+    plan = guided_beam(learner.net, env.tasks[task_index], env.physics, env.feature_spec, int(a.guided_width),
+                       float(a.gamma), int(a.candidate_chunk))  # fmt: skip
+    r = run_episode(env, PlanPolicy({task_index: plan.blocks}), task_index, gamma=float(a.gamma),
+                    keep_transitions=True)  # fmt: skip
+    if r.solved != plan.solved:
+        raise PlanError(f"{env.tasks[task_index].name}: the guided search's plan, replayed in the env, ended "
+                        f"{r.outcome} after {r.n_blocks} blocks (the search: solved={plan.solved})")  # fmt: skip
+    return _store(env, learner, task_index, cfg, r, on_policy=False)
+
+
 def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
     """Offer an episode to the archive of best trajectories (by discounted return)."""
     placements = [placement_key(**s.commanded) for s in r.steps]  # type: ignore[arg-type]
@@ -340,14 +373,16 @@ def _restart(env: AssemblyEnv, learner: Learner, task_index: int,
 
 
 def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig, r: EpisodeResult,
-           skip: int = 0) -> EpisodeResult:  # fmt: skip
+           skip: int = 0, on_policy: bool = True) -> EpisodeResult:  # fmt: skip
     """Store an episode's transitions in the replay buffer (and, with ``agent.hindsight``, its relabelled copy).
 
     ``skip``: the first steps are not stored as on-policy data (a restart's replayed prefix); the
-    relabelled copy is the whole episode.
+    relabelled copy is the whole episode. ``on_policy=False``: actions the greedy policy did not choose
+    (a guided search's plan): one-step windows.
     """
     task = env.tasks[task_index]
-    learner.replay.add_episode(r.transitions[skip:], learner.target_version, max_blocks=task.max_blocks)
+    learner.replay.add_episode(r.transitions[skip:], learner.target_version, max_blocks=task.max_blocks,
+                               on_policy=on_policy)  # fmt: skip
     if bool(cfg.agent.hindsight):
         # the failed episode, retold as the solution of the task it did solve (bbrl.hindsight)
         slot = learner.replay.n_tasks

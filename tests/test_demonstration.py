@@ -53,20 +53,32 @@ def test_a_task_that_is_not_the_benchmark_task_of_its_name_gets_no_stored_plan()
     assert plans == {} and left_out == [shifted.name, "t04_bridge"]
 
 
-def test_demo_episodes_store_each_tasks_solution_in_the_first_episodes_only(tmp_path):
-    over = ["debug=smoke", "agent.hindsight=false", "agent.demo_episodes=1", "logger.record=none"]
+def test_demos_in_the_first_episodes_and_guided_searches_on_failed_tasks_are_stored_as_off_policy_episodes(tmp_path):
+    over = ["debug=smoke", "agent.hindsight=false", "agent.demo_episodes=1", "agent.guided_width=2",
+            "logger.record=none"]  # fmt: skip
     train(compose_cfg(*over), tmp_path)
     with open(tmp_path / "records.csv") as f:
         records = list(csv.DictReader(f))
     with open(tmp_path / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
-    demos = [r for r in records if r["kind"] == "demo"]
     known = load_known_solutions()
-    assert [(r["episode"], r["task"], r["solved"]) for r in demos] == [
-        ("1", "t01_column", "True"), ("1", "t13_keystone", "True")]  # fmt: skip
+    demos = [(r["episode"], r["task"], r["solved"]) for r in records if r["kind"] == "demo"]
+    assert demos == [("1", "t01_column", "True"), ("1", "t13_keystone", "True")]
     assert [int(r["train/demos"]) for r in rows] == [2, 0]
-    # the buffer after episode 1: the greedy rollouts' blocks (smoke: ε = 0, no hindsight) and the two solutions
-    first = sum(int(r["n_blocks"]) for r in records if r["episode"] == "1" and r["kind"] == "greedy")
-    assert int(rows[0]["buffer/size"]) == first + len(known["t01_column"]) + len(known["t13_keystone"])
-    with pytest.raises(ValueError, match="agent.demo_episodes must be >= 0"):
-        train(compose_cfg(*over[:-2], "agent.demo_episodes=-1"), tmp_path / "bad")
+    # the guided search runs from episode 2 on, on the tasks the last greedy pass failed (smoke: ε = 0)
+    failed_first = [
+        r["task"] for r in records if r["episode"] == "1" and r["kind"] == "greedy" and r["solved"] == "False"
+    ]
+    guided = [r for r in records if r["kind"] == "guided"]
+    assert failed_first and [r["task"] for r in guided] == failed_first and {r["episode"] for r in guided} == {"2"}
+    assert [int(r["train/guided"]) for r in rows] == [0, len(guided)]
+    # the buffer: each episode's greedy rollouts (no hindsight), episode 1's two solutions, episode 2's guided plans
+    blocks = {e: sum(int(r["n_blocks"]) for r in records if r["episode"] == e and r["kind"] == "greedy") for e in "12"}
+    assert int(rows[0]["buffer/size"]) == blocks["1"] + len(known["t01_column"]) + len(known["t13_keystone"])
+    assert int(rows[1]["buffer/size"]) == int(rows[0]["buffer/size"]) + blocks["2"] + sum(
+        int(r["n_blocks"]) for r in guided
+    )
+    for bad, message in (("agent.demo_episodes=-1", "agent.demo_episodes must be >= 0"),
+                         ("agent.guided_width=-1", "agent.guided_width must be >= 0")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            train(compose_cfg("debug=smoke", bad), tmp_path / "bad")

@@ -21,6 +21,7 @@ epsilon_decay_episodes: 25  # linear decay; the solved-task curve always comes f
 store_greedy: false         # true: also store the greedy pass's transitions (and their hindsight copies); not in the paper
 restarts: 0                 # > 0: this many extra rollouts per episode for each task the last greedy pass failed, restarted from a prefix of one of its best trajectories so far (bbrl/archive.py; with 2, use buffer.capacity=24000); not in the paper; README
 restart_keep: 4             # best distinct trajectories kept per task for the restarts
+guided_width: 0             # > 0: every task the last greedy pass failed also gets a beam search of this width scored by the learned Q (return so far + discounted Q), its plan stored as off-policy data; not in the paper (bbrl/guided_search.py)
 demo_episodes: 0            # > 0: each of the first N episodes also stores every task's stored solution (known_solutions.json) as off-policy data; a labelled diagnostic variant, not the method (bbrl/demonstration.py)
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
 return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
