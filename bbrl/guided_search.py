@@ -15,6 +15,10 @@ hand-made heuristic and no stored solution enter: only the env's rules (feasible
 reward, the success test) and the learner's Q — the issue's "search guided by the learned Q during
 rollouts", not a planner's demonstration.
 
+``python -m bbrl.guided_search POLICY --width 8 [--tasks t09_arch …] [overrides]`` runs the search
+with a trained policy on the config's tasks and prints, per task, whether it solved it, its blocks, its
+score, the candidates evaluated and the seconds (the README's offline measurements).
+
 Each depth costs one batched U-Net call per beam state (over its feasible candidates) and one
 feasible-set enumeration per kept child. The training loop (:mod:`bbrl.train`) replays the
 returned plan through the env with :class:`bbrl.demonstration.PlanPolicy` and stores it as
@@ -23,7 +27,11 @@ off-policy data (one-step windows: the search, not the greedy policy, chose the 
 
 from __future__ import annotations
 
+import argparse
+import sys
+import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -130,3 +138,53 @@ def guided_beam(net: SuccessorFeatures, task: Task, physics: Physics, spec: Feat
         last = (children[0][0], children[0][1].assembly.blocks)
         beam = [c for _, c in children]
     return GuidedResult(last[1], False, float(last[0]), evaluated)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bbrl.guided_search", description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", type=Path, help="policy.pt, a training checkpoint, or a run directory")
+    parser.add_argument("--width", type=int, default=8, help="beam width (agent.guided_width)")
+    parser.add_argument("--tasks", nargs="*", default=None, help="task names (default: every task of the config)")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/config.yaml")
+    args = parser.parse_args(argv)
+    from hydra import compose, initialize_config_dir
+
+    from bbrl import config
+    from bbrl.policy import load_policy
+
+    config.register()
+    with initialize_config_dir(config_dir=str(config.CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=list(args.overrides))
+    env = config.env_from(cfg)
+    try:
+        net = load_policy(args.policy, feature_spec=env.feature_spec).net
+    except (FileNotFoundError, ValueError) as e:
+        print(f"python -m bbrl.guided_search: {e}", file=sys.stderr)
+        return 2
+    names = [t.name for t in env.tasks]
+    unknown = [n for n in args.tasks or [] if n not in names]
+    if unknown:
+        print(f"python -m bbrl.guided_search: no task {unknown[0]!r} in this config (tasks: {', '.join(names)})",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    try:
+        solved = 0
+        for task in env.tasks:
+            if args.tasks and task.name not in args.tasks:
+                continue
+            t0 = time.perf_counter()
+            r = guided_beam(net, task, env.physics, env.feature_spec, args.width, float(cfg.agent.gamma))
+            solved += r.solved
+            print(f"{task.name:20s} solved {r.solved!s:5s} blocks {len(r.blocks):2d} score {r.score:8.3f} "
+                  f"evaluated {r.evaluated:6d} {time.perf_counter() - t0:6.1f} s")  # fmt: skip
+        print(f"solved {solved} of {len(args.tasks or names)} at width {args.width}")
+    except ValueError as e:
+        print(f"python -m bbrl.guided_search: {e}", file=sys.stderr)
+        return 2
+    finally:
+        env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

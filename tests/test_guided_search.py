@@ -56,3 +56,14 @@ def test_a_beam_width_below_one_is_refused():
     env = make_env(["t01_column"])
     with pytest.raises(ValueError, match="beam width >= 1"):
         guided_beam(fresh_net(), env.tasks[0], env.physics, env.feature_spec, width=0, gamma=0.9)
+
+
+def test_the_command_runs_a_shipped_policy_and_names_an_unknown_task(capsys):
+    from bbrl.config import REPO_ROOT
+    from bbrl.guided_search import main
+
+    policy = str(REPO_ROOT / "outputs/reference/paper_protocol/seed0/policy.pt")
+    assert main([policy, "--width", "1", "--tasks", "t01_column"]) == 0
+    assert "solved 1 of 1 at width 1" in capsys.readouterr().out  # the shipped seed 0 solves t01 greedily
+    assert main([policy, "--tasks", "t99_nothing"]) == 2
+    assert "no task 't99_nothing'" in capsys.readouterr().err
