@@ -57,6 +57,19 @@ class Assembly:
     def solved(self, tol: float = geo.EXACT_TOL) -> bool:
         return bool(self.reached(tol).all())
 
+    def candidate_ends_and_reach(self, polygons: Array) -> tuple[np.ndarray, np.ndarray]:
+        """Per candidate polygon ``(K, v, 2)``: does it surely end the episode; how many missing targets it reaches.
+
+        The env's ``candidate_ends`` and ``candidate_reach``. A candidate ends the episode when it
+        reaches every missing target or uses the last block of the budget.
+        """
+        missing = self.task.target_array[~self.reached()]
+        if len(missing) == 0:
+            return np.ones(len(polygons), bool), np.zeros(len(polygons), np.int64)
+        inside = geo.contains_points(polygons, missing)
+        ends = inside.all(1) | (len(self) + 1 >= self.task.max_blocks)
+        return ends, inside.sum(1).astype(np.int64)
+
     def is_valid(self, physics: Physics = Physics()) -> bool:
         """Whether every block is valid with respect to the others, the space and the obstacles."""
         polys = self.polygons

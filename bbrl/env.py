@@ -316,19 +316,6 @@ class AssemblyEnv(EnvBase):
         self.last_timing["feasible_s"] = t1 - t0
         self.last_timing["render_s"] = time.perf_counter() - t1
 
-    def _candidate_ends_and_reach(self, polygons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per candidate polygon: does placing it surely end the episode, and how many missing targets it reaches.
-
-        It ends the episode when it reaches every missing target or uses the last block of the budget.
-        """
-        task = self.assembly.task
-        missing = task.target_array[~self.assembly.reached()]
-        if len(missing) == 0:
-            return np.ones(len(polygons), bool), np.zeros(len(polygons), np.int64)
-        inside = geo.contains_points(polygons, missing)
-        ends = inside.all(1) | (len(self.assembly) + 1 >= task.max_blocks)
-        return ends, inside.sum(1).astype(np.int64)
-
     def _finish(self, reward: float, outcome: int, terminated: bool = False, truncated: bool = False) -> TensorDict:
         out = self._observation(outcome)
         out.set("reward", torch.tensor([reward], dtype=torch.float32, device=self.device))
@@ -361,7 +348,7 @@ class AssemblyEnv(EnvBase):
         if n_c:
             c = fs.candidates
             cparams[:n_c] = torch.from_numpy(np.concatenate([c.shape[:, None], c.pose], 1))
-            e, r = self._candidate_ends_and_reach(c.polygon)
+            e, r = self.assembly.candidate_ends_and_reach(c.polygon)
             ends[:n_c], reach[:n_c] = torch.from_numpy(e), torch.from_numpy(r)
         blocks = torch.zeros((b, 4), dtype=torch.float64)
         nb = len(self.assembly)

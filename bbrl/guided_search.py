@@ -37,7 +37,6 @@ import numpy as np
 import torch
 
 from bbrl import features
-from bbrl import geometry as geo
 from bbrl.assembly import Assembly, Physics
 from bbrl.features import FeatureSpec
 from bbrl.geometry import Block
@@ -95,12 +94,11 @@ def guided_beam(net: SuccessorFeatures, task: Task, physics: Physics, spec: Feat
                 expanded.append((cands, np.zeros(0), np.zeros(0), np.zeros(0, bool)))
                 continue
             imgs = features.rasterize(polys, spec)
-            missing = task.target_array[~node.assembly.reached()]
-            inside = geo.contains_points(polys, missing) if len(missing) else np.zeros((len(polys), 0), bool)
-            reach = inside.sum(1).astype(np.int64)
-            solves = inside.all(1)
+            ends, reach = node.assembly.candidate_ends_and_reach(
+                polys
+            )  # the env's rule (a beam state has a missing target)
+            solves = reach == int((~node.assembly.reached()).sum())
             expanded.append((cands, imgs, features.rewards(imgs, field_np, reach), solves))
-            ends = solves | (len(node.assembly) + 1 >= task.max_blocks)
             with torch.no_grad():
                 psi = successor_features(net, torch.from_numpy(node.state_image).to(device), task_img,
                                          torch.from_numpy(imgs).to(device), chunk, torch.from_numpy(ends).to(device),

@@ -57,9 +57,8 @@ from torchrl.objectives import HardUpdate
 
 from bbrl import config, features
 from bbrl.archive import EpisodeArchive, PrefixPolicy, Trajectory, placement_key, trajectory_of
-from bbrl.demonstration import PlanPolicy, demonstration_plans
+from bbrl.demonstration import PlanPolicy, Plans, demonstration_plans
 from bbrl.env import AssemblyEnv
-from bbrl.geometry import Block
 from bbrl.guided_search import guided_beam
 from bbrl.hindsight import relabel
 from bbrl.loss import SuccessorFeatureLoss
@@ -129,7 +128,7 @@ class Learner:
     grad_steps: int = 0
     hindsight_episodes: int = 0  # relabelled episodes stored (agent.hindsight)
     #: agent.demo_episodes: the stored solution of each task that has one (bbrl.demonstration); empty when off
-    demo_plans: dict[int, tuple[Block, ...]] = field(default_factory=dict)
+    demo_plans: Plans = field(default_factory=dict)
     last_checkpoint_s: float = 0.0  # seconds the last checkpoint took to write
     #: the loss module's diagnostics of the last update, per Adam step (logged as loss/*)
     diagnostics: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
@@ -185,7 +184,7 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
                          "backend (no placement noise): set agent.guided_width=0")  # fmt: skip
     if int(a.demo_episodes) < 0:
         raise ValueError(f"agent.demo_episodes must be >= 0 episodes (0: no demonstrations), got {a.demo_episodes}")
-    demo_plans: dict[int, tuple[Block, ...]] = {}
+    demo_plans: Plans = {}
     if int(a.demo_episodes) > 0:
         demo_plans, left_out = demonstration_plans(env.tasks, env.physics, engine)
         if left_out:
@@ -326,9 +325,7 @@ def _demonstrate(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictC
     if not r.solved:
         raise PlanError(f"{task.name}: its stored solution, replayed in the env, ended {r.outcome} after "
                         f"{r.n_blocks} blocks")  # fmt: skip
-    learner.replay.add_episode(r.transitions, learner.target_version, max_blocks=task.max_blocks, on_policy=False)
-    r.transitions.clear()
-    return r
+    return _store(env, learner, task_index, cfg, r, on_policy=False)  # solved: no hindsight copy
 
 
 def _guided(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult:
@@ -378,7 +375,7 @@ def _store(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig,
 
     ``skip``: the first steps are not stored as on-policy data (a restart's replayed prefix); the
     relabelled copy is the whole episode. ``on_policy=False``: actions the greedy policy did not choose
-    (a guided search's plan): one-step windows.
+    (a guided search's plan, a demonstration): one-step windows.
     """
     task = env.tasks[task_index]
     learner.replay.add_episode(r.transitions[skip:], learner.target_version, max_blocks=task.max_blocks,
