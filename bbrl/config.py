@@ -115,6 +115,7 @@ class AgentConfig:
     restarts: int = MISSING
     restart_keep: int = MISSING
     guided_width: int = MISSING  # > 0: tasks the last greedy pass failed get a beam search guided by the learned Q
+    solution_replays: int = MISSING  # > 0: a failed task's best own standing solution stored again per episode
     demo_episodes: int = MISSING  # > 0: the stored solutions stored as off-policy data in the first N episodes
     return_bound: bool = MISSING
     bf16: Any = MISSING  # auto | true | false (bbrl.nets.resolve_bf16)

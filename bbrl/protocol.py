@@ -69,12 +69,13 @@ def first_successes(records: list[dict], tasks: list[str]) -> tuple[dict[str, in
 
     ``records`` are rows of ``records.csv`` (:data:`bbrl.tracking.RECORD_FIELDS`) in episode order. A
     ``demo`` row (a stored solution replayed, ``agent.demo_episodes``: :mod:`bbrl.demonstration`) is not
-    a rollout of the learner and never counts.
+    a rollout of the learner and never counts; nor does a ``replay`` row (a solution one of the learner's
+    rollouts found before, rebuilt: ``agent.solution_replays``), which repeats an earlier success.
     """
     first: dict[str, int | None] = dict.fromkeys(tasks)
     first_standing: dict[str, int | None] = dict.fromkeys(tasks)
     for r in records:
-        if str(r.get("kind")) == "demo":
+        if str(r.get("kind")) in ("demo", "replay"):
             continue
         if str(r["solved"]) == "True" and first[str(r["task"])] is None:
             first[str(r["task"])] = int(r["episode"])

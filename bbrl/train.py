@@ -18,7 +18,10 @@ on-policy data); with ``agent.demo_episodes`` = N (a labelled variant, off by de
 first N episodes also stores every task's stored solution as off-policy data
 (:mod:`bbrl.demonstration`; records kind ``demo``); with ``agent.guided_width`` = W > 0, every task
 the last greedy pass failed also gets a beam search of width W scored by the learned Q
-(:mod:`bbrl.guided_search`), whose plan is stored as off-policy data (records kind ``guided``); then
+(:mod:`bbrl.guided_search`), whose plan is stored as off-policy data (records kind ``guided``); with
+``agent.solution_replays`` = k, every task the last greedy pass failed for which a rollout of this run
+has built a solution that stands in the engine gets its best such solution rebuilt and stored k more
+times as off-policy data (self-imitation; records kind ``replay``), and is no longer searched; then
 ``n_policy_iter`` target-network
 updates with ``n_optim_iter`` Adam steps on batches of ``B`` each (drawn from a working set
 of ``working_set`` transitions per update, uniformly or, with ``buffer=prioritized``, by their
@@ -53,6 +56,7 @@ import torch
 from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from torchrl.objectives import HardUpdate
 
 from bbrl import config, features
@@ -122,6 +126,9 @@ class Learner:
     replay: TransitionReplay
     policy: SuccessorFeaturePolicy
     archive: EpisodeArchive  # per task, its best trajectories (the restarts' prefixes; filled only with agent.restarts)
+    #: per task, the best solution (by discounted return) a rollout of this run built that stands in the engine
+    #: (agent.solution_replays; filled only then)
+    solutions: EpisodeArchive
     #: per task, whether the last greedy pass solved it (a task it did not gets agent.restarts restarted rollouts)
     last_greedy_solved: list[bool] = field(default_factory=list)
     target_version: int = 0  # how many times θ̄ ← θ ran (the A' cache is valid for one version)
@@ -189,7 +196,13 @@ def make_learner(a: DictConfig, b: DictConfig, env: AssemblyEnv, seed: int, devi
         demo_plans, left_out = demonstration_plans(env.tasks, env.physics, engine)
         if left_out:
             log.warning("agent.demo_episodes: no stored solution that replays (and stands) for %s", ", ".join(left_out))
-    return Learner(net, net_config, loss, target_updater, optimizer, replay, policy, archive,
+    if int(a.solution_replays) < 0:
+        raise ValueError(f"agent.solution_replays must be >= 0 replays per episode (0: none), got {a.solution_replays}")
+    if int(a.solution_replays) > 0 and not env.backend.exact:
+        raise ValueError("agent.solution_replays > 0 rebuilds a found solution by replaying its actions, which needs "
+                         "an exact backend (no placement noise): set agent.solution_replays=0")  # fmt: skip
+    solutions = EpisodeArchive(len(env.tasks), 1, seed=seed + 104729)
+    return Learner(net, net_config, loss, target_updater, optimizer, replay, policy, archive, solutions,
                    last_greedy_solved=[True] * len(env.tasks), demo_plans=demo_plans)  # fmt: skip
 
 
@@ -241,11 +254,17 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 # agent.demo_episodes: the stored solutions as off-policy data (a labelled variant, off by default)
                 demos = [_demonstrate(env, learner, ti, cfg) for ti in sorted(learner.demo_plans)
                          ] if episode <= int(a.demo_episodes) else []  # fmt: skip
+                # agent.solution_replays: a failed task's best standing solution found so far, stored again
+                failed = [ti for ti, done in enumerate(learner.last_greedy_solved) if not done]
+                replays = [_replay_solution(env, learner, ti, cfg) for ti in failed if learner.solutions.best[ti]
+                           for _ in range(int(a.solution_replays))]  # fmt: skip
                 # agent.guided_width: tasks the last greedy pass failed also get a beam search guided by the learned Q
-                guided = [_guided(env, learner, ti, cfg) for ti, done in enumerate(learner.last_greedy_solved)
-                          if not done] if int(a.guided_width) > 0 else []  # fmt: skip
+                # (with agent.solution_replays, only those no rollout has solved yet)
+                guided = [_guided(env, learner, ti, cfg) for ti in failed
+                          if not (int(a.solution_replays) > 0 and learner.solutions.best[ti])
+                          ] if int(a.guided_width) > 0 else []  # fmt: skip
             timers.seconds["inference"] = policy.inference_seconds - inference0
-            rollout_steps = sum(len(r.steps) for r in results + restarted + demos + guided)
+            rollout_steps = sum(len(r.steps) for r in results + restarted + demos + guided + replays)
             explored = results if policy.epsilon > 0 else []
 
             # Update the policy using the transitions stored in the replay buffer (lines 13-20).
@@ -272,6 +291,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 standing_explored = [r.stands(engine) for r in explored]
                 standing_restarted = [r.stands(engine) for r in restarted]
                 standing_guided = [r.stands(engine) for r in guided]
+            if int(a.solution_replays) > 0:  # the best standing solution of each task so far, from any rollout
+                every = results + explored + restarted + guided
+                found = standing + standing_explored + standing_restarted + standing_guided
+                for r in (r for r, st in zip(every, found, strict=True) if st):
+                    _archive_to(learner.solutions, r)
             s = summarize(results)
             s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
@@ -281,13 +305,15 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                        + _records(episode, explored, standing_explored, "explore")
                        + _records(episode, restarted, standing_restarted, "restart")
                        + _records(episode, demos, [r.solved for r in demos], "demo")
-                       + _records(episode, guided, standing_guided, "guided"))  # fmt: skip
+                       + _records(episode, guided, standing_guided, "guided")
+                       + _records(episode, replays, [r.solved for r in replays], "replay"))  # fmt: skip
             row["train/restarts"] = len(restarted)
             row["train/restarts_solved"] = sum(r.solved for r in restarted)
             row["train/restart_replayed"] = replayed  # steps replayed from the archive (not stored on-policy)
             row["train/demos"] = len(demos)
             row["train/guided"] = len(guided)
             row["train/guided_solved"] = sum(r.solved for r in guided)
+            row["train/solution_replays"] = len(replays)
             tracker.log_episode(row, records)
             _log_episode(row, episodes)
             bar.update()
@@ -347,9 +373,37 @@ def _guided(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig
 
 def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
     """Offer an episode to the archive of best trajectories (by discounted return)."""
+    _archive_to(learner.archive, r)
+
+
+def _archive_to(archive: EpisodeArchive, r: EpisodeResult) -> None:
+    """Offer an episode to ``archive`` (its actions, the blocks they placed, its discounted return)."""
     placements = [placement_key(**s.commanded) for s in r.steps]  # type: ignore[arg-type]
-    learner.archive.add(task_index, trajectory_of([s.action for s in r.steps], placements, r.discounted_return,
-                                                  r.solved))  # fmt: skip
+    archive.add(r.task_index, trajectory_of([s.action for s in r.steps], placements, r.discounted_return, r.solved))
+
+
+def _replay_solution(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig) -> EpisodeResult:
+    """The task's best standing solution found by this run, rebuilt action by action and stored again.
+
+    ``agent.solution_replays`` (self-imitation): the solution came from one of the learner's own
+    rollouts (exploring, restarted, guided or greedy), never from a planner or a stored file. The
+    simulated world is deterministic, so its actions rebuild it exactly (each replayed action must place
+    the block it placed then: :class:`bbrl.archive.PrefixPolicy`); stored as off-policy data (one-step
+    windows), since the greedy policy did not choose those actions this episode.
+    """
+    best = learner.solutions.best[task_index][0]
+    task = env.tasks[task_index]
+
+    def refuse(td: TensorDictBase) -> TensorDictBase:
+        raise PlanError(f"{task.name}: the archived solution's block {policy.replayed} is not the candidate it "
+                        "placed when it was found (the world did not repeat itself)")  # fmt: skip
+
+    policy = PrefixPolicy(refuse, best, lambda td, a: placement_key(**commanded_block(td, a).as_dict()))
+    r = run_episode(env, policy, task_index, gamma=float(cfg.agent.gamma), keep_transitions=True)
+    if not r.solved or policy.replayed != len(best.actions):
+        raise PlanError(f"{task.name}: the archived solution, replayed in the env, ended {r.outcome} after "
+                        f"{r.n_blocks} of its {len(best.actions)} blocks")  # fmt: skip
+    return _store(env, learner, task_index, cfg, r, on_policy=False)  # solved: no hindsight copy
 
 
 def _restart(env: AssemblyEnv, learner: Learner, task_index: int,
@@ -503,6 +557,7 @@ def _save_checkpoint(run_dir: Path, episode: int, cfg: DictConfig, learner: Lear
             "grad_steps": learner.grad_steps,
             "hindsight_episodes": learner.hindsight_episodes,
             "archive": learner.archive.state_dict(),
+            "solutions": learner.solutions.state_dict(),
             "last_greedy_solved": list(learner.last_greedy_solved),
             "metrics": tracker.metrics,
             "records": tracker.records,
@@ -523,6 +578,8 @@ def restore_learner(ckpt: dict[str, Any], learner: Learner) -> None:
     if "archive" in ckpt:  # checkpoints before agent.restarts have none (and ran without restarts)
         learner.archive.load_state_dict(ckpt["archive"])
         learner.last_greedy_solved = [bool(v) for v in ckpt["last_greedy_solved"]]
+    if "solutions" in ckpt:  # checkpoints before agent.solution_replays have none (and ran without it)
+        learner.solutions.load_state_dict(ckpt["solutions"])
 
 
 def _restore(ckpt: dict[str, Any], learner: Learner, env: AssemblyEnv, tracker: RunTracker) -> int:

@@ -34,6 +34,7 @@ RECORDS = [  # episode, kind, task, solved, stands, n_blocks, return, outcome
     (1, "greedy", "b", "False", "False", 3, -1.0, "dead_end"),
     (1, "explore", "a", "True", "False", 2, 1.0, "solved"),  # solved by exploring, falls in the engine
     (1, "demo", "b", "True", "True", 4, 2.0, "solved"),  # a stored solution replayed: not the learner's rollout
+    (2, "replay", "b", "True", "True", 4, 2.0, "solved"),  # a solution rebuilt: repeats an earlier success
     (2, "greedy", "a", "True", "True", 2, 1.0, "solved"),
     (2, "greedy", "b", "False", "False", 3, -1.0, "max_blocks"),
 ]
@@ -43,7 +44,7 @@ def test_a_run_is_read_back_with_first_successes_counted_over_every_rollout(tmp_
     d = _run(tmp_path, "s0", [0, 1], [0, 1], RECORDS, {"seed": 0, "agent": {"gamma": 0.9}})
     r = read_run(d)
     assert r.solved == [0, 1] and r.standing == [0, 1] and r.n_tasks == 2
-    assert r.first_success == {"a": 1, "b": None}  # the exploring rollout of episode 1 counts, the demo does not
+    assert r.first_success == {"a": 1, "b": None}  # the exploring rollout of episode 1 counts, demo and replay do not
     assert r.first_standing_success == {"a": 2, "b": None}  # but it fell: standing only from episode 2
     assert r.greedy_outcomes == {"dead_end": 1, "max_blocks": 2, "solved": 1}  # greedy passes only
     assert r.seconds["episode total"] == 20.0 and r.seconds["Adam steps"] == 8.0

@@ -164,3 +164,59 @@ def test_restarted_rollouts_store_only_their_explored_steps_and_resume_exactly(t
     train(smoke_cfg(*over, "stop_after_episode=1"), stopped)
     train(smoke_cfg(*over, f"resume={stopped}"), tmp_path / "ignored")
     assert learning_columns(stopped) == learning_columns(full)
+
+
+SELF_IMITATION = ["tasks.names=[t01_column,t08_gate]", "agent.hindsight=false", "agent.guided_width=8",
+                  "agent.solution_replays=2", "agent.episodes=4", "logger.record=none"]  # fmt: skip
+
+
+def test_a_found_standing_solution_is_rebuilt_and_stored_again_while_the_greedy_pass_fails_its_task(tmp_path):
+    run_dir = tmp_path / "run"
+    train(smoke_cfg(*SELF_IMITATION), run_dir)
+    with open(run_dir / "records.csv") as f:
+        records = list(csv.DictReader(f))
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    by = {(r["episode"], r["kind"], r["task"]): r for r in records}
+    # smoke (ε = 0, tiny untrained net): the greedy pass fails the gate, the width-8 search of episode 2 solves it
+    assert by["1", "greedy", "t08_gate"]["solved"] == "False"
+    found = by["2", "guided", "t08_gate"]
+    assert found["solved"] == found["stands"] == "True"
+    for e in ("3", "4"):  # from then on: rebuilt twice per episode while the greedy pass fails it, and not searched
+        assert by[e, "greedy", "t08_gate"]["solved"] == "False"
+        replays = [r for r in records if r["episode"] == e and r["kind"] == "replay"]
+        assert [r["task"] for r in replays] == ["t08_gate", "t08_gate"]
+        assert all((r["solved"], r["n_blocks"], r["return"]) == ("True", found["n_blocks"], found["return"])
+                   for r in replays)  # fmt: skip
+        assert not any(r["episode"] == e and r["kind"] == "guided" for r in records)
+    assert [int(r["train/solution_replays"]) for r in rows] == [0, 0, 2, 2]
+    # the buffer grows by each episode's greedy rollouts plus the search's plan, then the two rebuilt copies
+    greedy = {e: sum(int(r["n_blocks"]) for r in records if r["episode"] == e and r["kind"] == "greedy") for e in "234"}
+    size = [int(r["buffer/size"]) for r in rows]
+    assert size[1] - size[0] == greedy["2"] + int(found["n_blocks"])
+    assert size[2] - size[1] == greedy["3"] + 2 * int(found["n_blocks"])
+    # a resumed run rebuilds the archived solution as well: the checkpoint carries it
+    stopped = tmp_path / "stopped"
+    train(smoke_cfg(*SELF_IMITATION, "stop_after_episode=3"), stopped)
+    train(smoke_cfg(f"resume={stopped}"), tmp_path / "ignored")
+    assert learning_columns(stopped) == learning_columns(run_dir)
+
+
+def test_an_archived_solution_the_world_does_not_rebuild_is_refused_naming_the_task(tmp_path):
+    import torch
+
+    from bbrl import config
+    from bbrl.archive import trajectory_of
+    from bbrl.search import PlanError
+    from bbrl.train import _replay_solution, make_learner
+
+    cfg = smoke_cfg("tasks.names=[t01_column]", "agent.solution_replays=1")
+    env = config.env_from(cfg)
+    learner = make_learner(cfg.agent, cfg.buffer, env, 0, torch.device("cpu"))
+    learner.solutions.add(0, trajectory_of([0], [("square", 99.0, 0.5, 0.0)], 1.0, True))
+    with pytest.raises(PlanError, match="t01_column: the archived solution's block 0 is not the candidate"):
+        _replay_solution(env, learner, 0, cfg)
+    with pytest.raises(ValueError, match="agent.solution_replays must be >= 0"):
+        train(smoke_cfg("agent.solution_replays=-1"), tmp_path / "negative")
+    with pytest.raises(ValueError, match="agent.solution_replays > 0 rebuilds a found solution"):  # placement noise
+        train(smoke_cfg("tasks.names=[t01_column]", "env=robot", "agent.solution_replays=1"), tmp_path / "noisy")

@@ -22,6 +22,7 @@ store_greedy: false         # true: also store the greedy pass's transitions (an
 restarts: 0                 # > 0: this many extra rollouts per episode for each task the last greedy pass failed, restarted from a prefix of one of its best trajectories so far (bbrl/archive.py; with 2, use buffer.capacity=24000); not in the paper; README
 restart_keep: 4             # best distinct trajectories kept per task for the restarts
 guided_width: 0             # > 0: every task the last greedy pass failed also gets a beam search of this width scored by the learned Q (return so far + discounted Q), its plan stored as off-policy data; not in the paper (bbrl/guided_search.py)
+solution_replays: 0         # > 0: every task the last greedy pass failed, once a rollout of this run solved it standing in the engine, gets its best such solution stored again this many times per episode as off-policy data (self-imitation); with guided_width > 0 only tasks without one are searched; not in the paper (README)
 demo_episodes: 0            # > 0: each of the first N episodes also stores every task's stored solution (known_solutions.json) as off-policy data; a labelled diagnostic variant, not the method (bbrl/demonstration.py)
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
 return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
