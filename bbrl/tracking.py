@@ -7,8 +7,11 @@
       config_resolved.yaml       the resolved config
       meta.json                  git commit and dirty flag, package versions, seed, command, host, CPU (native bf16?)
       metrics.csv                one row per episode (train/*, loss/*, perf/*), rewritten each episode
-      records.csv                one row per (episode, task, kind): greedy pass, exploring rollout or
-                                 rollout restarted from an archived prefix (agent.restarts);
+      records.csv                one row per (episode, task, kind): greedy pass, exploring rollout,
+                                 rollout restarted from an archived prefix (restart: agent.restarts),
+                                 stored solution (demo: agent.demo_episodes), guided search's plan
+                                 (guided: agent.guided_width), own solution rebuilt (replay:
+                                 agent.solution_replays);
                                  solved, stands (solved and standing in the engine, placed exactly),
                                  blocks, return, outcome
       logs/                      torchrl logger output (CSV scalars, or TensorBoard events)
