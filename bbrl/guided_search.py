@@ -94,9 +94,8 @@ def guided_beam(net: SuccessorFeatures, task: Task, physics: Physics, spec: Feat
                 expanded.append((cands, np.zeros(0), np.zeros(0), np.zeros(0, bool)))
                 continue
             imgs = features.rasterize(polys, spec)
-            ends, reach = node.assembly.candidate_ends_and_reach(
-                polys
-            )  # the env's rule (a beam state has a missing target)
+            # the env's rule (a beam state has a missing target)
+            ends, reach = node.assembly.candidate_ends_and_reach(polys)
             solves = reach == int((~node.assembly.reached()).sum())
             expanded.append((cands, imgs, features.rewards(imgs, field_np, reach), solves))
             with torch.no_grad():

@@ -282,8 +282,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                         results.append(_store(env, learner, ti, cfg, r) if bool(a.store_greedy) else r)
                 policy.epsilon = eps
             if int(a.restarts) > 0 and explored:  # a separate greedy pass: its episodes are restart points too
-                for ti, r in enumerate(results):
-                    _archive(learner, ti, r)
+                for r in results:
+                    _archive(learner.archive, r)
             learner.last_greedy_solved = [r.solved for r in results]
 
             with timers("engine_check"):  # does each solution stand in the engine, placed exactly?
@@ -295,7 +295,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict[str, object]:
                 every = results + explored + restarted + guided
                 found = standing + standing_explored + standing_restarted + standing_guided
                 for r in (r for r, st in zip(every, found, strict=True) if st):
-                    _archive_to(learner.solutions, r)
+                    _archive(learner.solutions, r)
             s = summarize(results)
             s["solved_standing"] = sum(standing)
             timers.seconds["episode"] = time.perf_counter() - timers.t0
@@ -339,7 +339,7 @@ def _collect(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfi
     r = run_episode(env, learner.policy, task_index, gamma=float(cfg.agent.gamma), record_to=path,
                     recording_id=f"{task.name}-ep{episode}", keep_transitions=True)  # fmt: skip
     if int(cfg.agent.restarts) > 0:
-        _archive(learner, task_index, r)
+        _archive(learner.archive, r)
     return _store(env, learner, task_index, cfg, r)
 
 
@@ -371,12 +371,7 @@ def _guided(env: AssemblyEnv, learner: Learner, task_index: int, cfg: DictConfig
     return _store(env, learner, task_index, cfg, r, on_policy=False)
 
 
-def _archive(learner: Learner, task_index: int, r: EpisodeResult) -> None:
-    """Offer an episode to the archive of best trajectories (by discounted return)."""
-    _archive_to(learner.archive, r)
-
-
-def _archive_to(archive: EpisodeArchive, r: EpisodeResult) -> None:
+def _archive(archive: EpisodeArchive, r: EpisodeResult) -> None:
     """Offer an episode to ``archive`` (its actions, the blocks they placed, its discounted return)."""
     placements = [placement_key(**s.commanded) for s in r.steps]  # type: ignore[arg-type]
     archive.add(r.task_index, trajectory_of([s.action for s in r.steps], placements, r.discounted_return, r.solved))
@@ -419,7 +414,7 @@ def _restart(env: AssemblyEnv, learner: Learner, task_index: int,
         return None
     policy = PrefixPolicy(learner.policy, prefix, lambda td, a: placement_key(**commanded_block(td, a).as_dict()))
     r = run_episode(env, policy, task_index, gamma=float(cfg.agent.gamma), keep_transitions=True)
-    _archive(learner, task_index, r)
+    _archive(learner.archive, r)
     return _store(env, learner, task_index, cfg, r, skip=policy.replayed), policy.replayed
 
 

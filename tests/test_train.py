@@ -25,6 +25,14 @@ def learning_columns(run_dir):
     return [{k: v for k, v in r.items() if not k.startswith("perf/")} for r in rows]
 
 
+def records_and_metrics(run_dir):
+    """records.csv and metrics.csv of a run, as rows."""
+    with open(run_dir / "records.csv") as f:
+        records = list(csv.DictReader(f))
+    with open(run_dir / "metrics.csv") as f:
+        return records, list(csv.DictReader(f))
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("smoke")
@@ -145,10 +153,7 @@ def test_restarted_rollouts_store_only_their_explored_steps_and_resume_exactly(t
             "buffer.capacity=400", "logger.record=none")  # fmt: skip
     full = tmp_path / "full"
     train(smoke_cfg(*over), full)
-    with open(full / "records.csv") as f:
-        records = list(csv.DictReader(f))
-    with open(full / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
+    records, rows = records_and_metrics(full)
     first_pass = [r for r in records if r["episode"] == "1" and r["kind"] == "greedy"]
     failed_first = {r["task"] for r in first_pass if r["solved"] == "False"}
     restarts = [r for r in records if r["kind"] == "restart"]
@@ -173,10 +178,7 @@ SELF_IMITATION = ["tasks.names=[t01_column,t08_gate]", "agent.hindsight=false", 
 def test_a_found_standing_solution_is_rebuilt_and_stored_again_while_the_greedy_pass_fails_its_task(tmp_path):
     run_dir = tmp_path / "run"
     train(smoke_cfg(*SELF_IMITATION), run_dir)
-    with open(run_dir / "records.csv") as f:
-        records = list(csv.DictReader(f))
-    with open(run_dir / "metrics.csv") as f:
-        rows = list(csv.DictReader(f))
+    records, rows = records_and_metrics(run_dir)
     by = {(r["episode"], r["kind"], r["task"]): r for r in records}
     # smoke (ε = 0, tiny untrained net): the greedy pass fails the gate, the width-8 search of episode 2 solves it
     assert by["1", "greedy", "t08_gate"]["solved"] == "False"

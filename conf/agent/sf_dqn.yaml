@@ -25,7 +25,7 @@ guided_width: 0             # > 0: every task the last greedy pass failed also g
 solution_replays: 0         # > 0: every task the last greedy pass failed, once a rollout of this run solved it standing in the engine, gets its best such solution stored again this many times per episode as off-policy data (self-imitation); with guided_width > 0 only tasks without one are searched; not in the paper (README)
 demo_episodes: 0            # > 0: each of the first N episodes also stores every task's stored solution (known_solutions.json) as off-policy data; a labelled diagnostic variant, not the method (bbrl/demonstration.py)
 hindsight: true             # also store each failed rollout relabelled as the solution of the targets it reached (bbrl/hindsight.py)
-return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better (README)
+return_bound: false         # true: target = max(bootstrap, the episode's own return) by <., w> (bbrl/loss.py); measured no better on its own, the step that mattered with agent.solution_replays (README)
 bf16: auto                  # auto: bf16 autocast where the CPU computes bf16 natively (on AMX: 3.2x per candidate, 2x per Adam step against fp32 in the default layout; README Performance), fp32 elsewhere (emulated bf16 is slower); true | false
 grad_clip: 10.0
 candidate_chunk: 256        # candidates per U-Net call
